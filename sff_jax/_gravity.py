@@ -1,0 +1,47 @@
+"""Gravitational accelerations in the Earth-centred inertial frame (km, s)."""
+
+import jax.numpy as jnp
+
+from ._custom_types import ScalarLike, Vector3
+
+
+def two_body_acceleration(r: Vector3, mu: ScalarLike) -> Vector3:
+    """Point-mass gravity −μ r/|r|³ (km/s²) at ECI position `r` (km)."""
+    return -mu * r / jnp.linalg.norm(r) ** 3
+
+
+def j2_acceleration(r: Vector3, mu: ScalarLike, j2: ScalarLike, r_e: ScalarLike) -> Vector3:
+    """J2 zonal perturbation (km/s²) at ECI position `r` (km).
+
+    The gradient of −(μ/r)(R_E/r)² J2 P₂(Z/r) with P₂(s) = (3s² − 1)/2 (thesis section
+    "J2 Perturbation model", erratum 7: the printed P₂ has +1).
+    """
+    r2 = r @ r
+    s2 = r[2] ** 2 / r2
+    k = -1.5 * j2 * mu * r_e**2 / r2**2.5
+    return k * jnp.stack([r[0] * (1 - 5 * s2), r[1] * (1 - 5 * s2), r[2] * (3 - 5 * s2)])
+
+
+def gravity_acceleration(r: Vector3, mu: ScalarLike, j2: ScalarLike, r_e: ScalarLike) -> Vector3:
+    """Two-body plus J2 acceleration (km/s²); `j2 = 0` gives pure two-body."""
+    return two_body_acceleration(r, mu) + j2_acceleration(r, mu, j2, r_e)
+
+
+def relative_two_body_acceleration(r_chief: Vector3, delta: Vector3, mu: ScalarLike) -> Vector3:
+    """Two-body acceleration of the deputy minus that of the chief (km/s²), deputy at
+    `r_chief + delta`.
+
+    Written as −μ[(r_c+δ)/|r_c+δ|³ − r_c/|r_c|³] = −μ[δ/|r_d|³ + r_c(1/|r_d|³ − 1/|r_c|³)], with
+    the bracketed difference of inverse cubes formed without cancellation, so the result keeps
+    full relative precision when |δ| ≪ |r_c| (Encke's formulation).
+    """
+    rc2 = r_chief @ r_chief
+    # |r_d|² / |r_c|² − 1 = q, without forming |r_d|² − |r_c|² from two large numbers.
+    q = (2.0 * (r_chief @ delta) + delta @ delta) / rc2
+    rd3 = (rc2 * (1.0 + q)) ** 1.5
+    # 1 − (1+q)^{3/2} without cancellation: (1+q)^{3/2} − 1 = ((1+q)³ − 1)/((1+q)^{3/2} + 1)
+    # and (1+q)³ − 1 = q(3 + 3q + q²).
+    s = (1.0 + q) ** 1.5
+    one_minus_s = -q * (3.0 + 3.0 * q + q * q) / (s + 1.0)
+    inv_diff = one_minus_s / rd3  # = 1/|r_d|³ − 1/|r_c|³
+    return -mu * (delta / rd3 + r_chief * inv_diff)

@@ -1,0 +1,104 @@
+"""Relative dynamics in the chief's Hill frame: SPEC §3 models 1–3.
+
+All share the signature `f(t, X, U, params) -> Ẋ` with X the Hill state [x, ẋ, y, ẏ, z, ż]
+(km, km/s), U the control acceleration (km/s², Hill frame), t the time since ν = ν0 (s) and
+`params` a `DynamicsParams`.
+"""
+
+import jax.numpy as jnp
+
+from ._custom_types import Control, HillState, Matrix3, Scalar, ScalarLike, Vector3
+from ._gravity import j2_acceleration, relative_two_body_acceleration
+from ._kepler import elements_to_rv, keplerian_hill_rotation, true_anomaly_at
+from ._params import DynamicsParams
+
+
+def _assemble(X: HillState, acceleration: Vector3) -> HillState:
+    """Ẋ from the state (for the kinematic rows) and the acceleration (x, y, z)."""
+    return jnp.stack([X[1], acceleration[0], X[3], acceleration[1], X[5], acceleration[2]])
+
+
+def hcw(t: ScalarLike, X: HillState, U: Control, params: DynamicsParams) -> HillState:
+    """Model 1, HCW (thesis LINEAR_EOM): ẍ = 2ωẏ + 3ω²x + a_x, ÿ = −2ωẋ + a_y, z̈ = −ω²z + a_z,
+    with ω = sqrt(μ/a³) of the chief. `t` is unused (time-invariant)."""
+    del t
+    w = params.mean_motion
+    acc = jnp.stack([2 * w * X[3] + 3 * w**2 * X[0], -2 * w * X[1], -(w**2) * X[4]])
+    return _assemble(X, acc + U)
+
+
+def keplerian_chief(t: ScalarLike, params: DynamicsParams) -> tuple[Scalar, Scalar, Scalar,
+                                                                     Scalar, Scalar]:
+    """Chief radius r_c (km), ν̇ (rad/s), ν̈ (rad/s²), cos ν and sin ν at time t (s), exact.
+
+    r_c = a(1−e²)/(1+e cos ν), ν̇ = sqrt(μa(1−e²))/r_c², ν̈ = −2μe(1+e cos ν)³ sin ν/(a³(1−e²)³)
+    (thesis section "Clohessy-Wiltshire Equation of relative motion of satellite").
+    """
+    a, e, mu = params.a, params.e, params.mu
+    cos_nu, sin_nu = true_anomaly_at(t, a, e, params.nu0, mu)
+    p = a * (1 - e**2)
+    one_e_cos = 1 + e * cos_nu
+    r_c = p / one_e_cos
+    nu_dot = jnp.sqrt(mu * p) / r_c**2
+    nu_ddot = -2 * mu * e * one_e_cos**3 * sin_nu / p**3
+    return r_c, nu_dot, nu_ddot, cos_nu, sin_nu
+
+
+def _kepler_acceleration(t: ScalarLike, X: HillState, params: DynamicsParams) -> Vector3:
+    """Free acceleration of model 2 (thesis EQN_SFF with erratum 2), km/s²."""
+    r_c, nu_dot, nu_ddot, _, _ = keplerian_chief(t, params)
+    x, xd, y, yd, z, _ = X
+    gravity = relative_two_body_acceleration(jnp.stack([r_c, 0.0 * r_c, 0.0 * r_c]),
+                                             jnp.stack([x, y, z]), params.mu)
+    frame = jnp.stack([
+        2 * nu_dot * yd + nu_ddot * y + nu_dot**2 * x,
+        -2 * nu_dot * xd - nu_ddot * x + nu_dot**2 * y,
+        jnp.zeros_like(x),
+    ])
+    return frame + gravity
+
+
+def kepler(t: ScalarLike, X: HillState, U: Control, params: DynamicsParams) -> HillState:
+    """Model 2, nonlinear relative motion about a Keplerian chief (thesis EQN_SFF, erratum 2).
+
+    ẍ = 2ν̇ẏ + ν̈y + ν̇²x − μ(r_c+x)/r_d³ + μ/r_c² + a_x, ÿ = −2ν̇ẋ − ν̈x + ν̇²y − μy/r_d³ + a_y,
+    z̈ = −μz/r_d³ + a_z, with ν(t) exact from Kepler's equation. The gravity difference is
+    evaluated in Encke's cancellation-free form; it is the same expression.
+    J2 is ignored here even when `params.j2` is set (that is model 3).
+    """
+    return _assemble(X, _kepler_acceleration(t, X, params) + U)
+
+
+def keplerian_chief_frame(t: ScalarLike, params: DynamicsParams) -> tuple[Vector3, Matrix3]:
+    """ECI position of the Keplerian chief (km) and the rotation ECI → its Hill frame at t (s)."""
+    _, _, _, cos_nu, sin_nu = keplerian_chief(t, params)
+    r_eci, _ = elements_to_rv(params.a, params.e, params.i, params.raan, params.argp,
+                              cos_nu, sin_nu, params.mu)
+    arg_lat = params.argp + jnp.arctan2(sin_nu, cos_nu)
+    return r_eci, keplerian_hill_rotation(params.i, params.raan, arg_lat)
+
+
+def differential_j2_acceleration(t: ScalarLike, X: HillState,
+                                 params: DynamicsParams) -> Vector3:
+    """J2 acceleration of the deputy minus that of the chief, in the Keplerian Hill frame, km/s².
+
+    Both are evaluated exactly in ECI (the chief at its Keplerian position, the deputy at
+    r_c + Cᵀρ) and rotated by C (ECI → Hill). This replaces the thesis' Σ-matrix series
+    (chapter 3.4, eq. J2_MODEL2).
+    """
+    r_chief, rot = keplerian_chief_frame(t, params)
+    rho_eci = rot.T @ jnp.stack([X[0], X[2], X[4]])
+    acc_c = j2_acceleration(r_chief, params.mu, params.j2, params.r_e)
+    acc_d = j2_acceleration(r_chief + rho_eci, params.mu, params.j2, params.r_e)
+    return rot @ (acc_d - acc_c)
+
+
+def j2(t: ScalarLike, X: HillState, U: Control, params: DynamicsParams) -> HillState:
+    """Model 3: model 2 plus the exact differential J2 acceleration in the Keplerian Hill frame.
+
+    Still an approximation of the real motion: the chief itself moves under J2, so the real
+    Hill frame's radius, rate and rotation about the radial axis differ from the Keplerian ones
+    (see `truth`, model 4).
+    """
+    acc = _kepler_acceleration(t, X, params) + differential_j2_acceleration(t, X, params)
+    return _assemble(X, acc + U)

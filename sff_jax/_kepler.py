@@ -1,0 +1,119 @@
+"""Two-body orbit geometry: Kepler's equation, anomalies, elements → ECI, Hill-frame rotations.
+
+Everything here is a pure, differentiable JAX function of float64 inputs. Angles are radians.
+"""
+
+import jax
+import jax.numpy as jnp
+
+from ._custom_types import Matrix3, Scalar, ScalarLike, Vector3
+
+_NEWTON_ITERATIONS = 12
+"""Newton steps for Kepler's equation. From Danby's starting guess the iteration converges for
+every e < 1; 12 steps reach float64 round-off with a wide margin (checked in the tests)."""
+
+
+@jax.custom_jvp
+def solve_kepler(mean_anomaly: ScalarLike, e: ScalarLike) -> Scalar:
+    """Eccentric anomaly E solving Kepler's equation M = E − e sin E.
+
+    **Arguments:** `mean_anomaly` M (rad, any real value), `e` eccentricity in [0, 1).
+
+    **Returns:** E (rad), continuous in M (E − M is 2π-periodic). Derivatives come from the
+    implicit function theorem, dE = (dM + sin E de)/(1 − e cos E), not from the iterations.
+    """
+    mean_anomaly = jnp.asarray(mean_anomaly)
+    e = jnp.asarray(e)
+    # Reduce M to [−π, π) so the iteration starts near its root, then shift E back.
+    turns = jnp.round(mean_anomaly / (2 * jnp.pi))
+    m = mean_anomaly - 2 * jnp.pi * turns
+    ecc_anomaly = m + 0.85 * e * jnp.sign(jnp.sin(m))  # Danby (1987)
+
+    def newton(_, ea):
+        return ea - (ea - e * jnp.sin(ea) - m) / (1.0 - e * jnp.cos(ea))
+
+    ecc_anomaly = jax.lax.fori_loop(0, _NEWTON_ITERATIONS, newton, ecc_anomaly)
+    return ecc_anomaly + 2 * jnp.pi * turns
+
+
+@solve_kepler.defjvp
+def _solve_kepler_jvp(primals, tangents):
+    mean_anomaly, e = primals
+    dm, de = tangents
+    ecc_anomaly = solve_kepler(mean_anomaly, e)
+    d_ecc = (dm + jnp.sin(ecc_anomaly) * de) / (1.0 - e * jnp.cos(ecc_anomaly))
+    return ecc_anomaly, d_ecc
+
+
+def true_to_eccentric(nu: ScalarLike, e: ScalarLike) -> Scalar:
+    """Eccentric anomaly E (rad) from true anomaly ν (rad), on the same branch as ν."""
+    return 2.0 * jnp.arctan2(jnp.sqrt(1.0 - e) * jnp.sin(nu / 2), jnp.sqrt(1.0 + e) * jnp.cos(nu / 2))
+
+
+def true_to_mean(nu: ScalarLike, e: ScalarLike) -> Scalar:
+    """Mean anomaly M (rad) from true anomaly ν (rad)."""
+    ecc_anomaly = true_to_eccentric(nu, e)
+    return ecc_anomaly - e * jnp.sin(ecc_anomaly)
+
+
+def true_anomaly_at(t: ScalarLike, a: ScalarLike, e: ScalarLike, nu0: ScalarLike,
+                    mu: ScalarLike) -> tuple[Scalar, Scalar]:
+    """cos ν(t), sin ν(t) of a Keplerian orbit, exact (Kepler's equation), for t s after ν = ν0.
+
+    **Arguments:** `t` (s), `a` semi-major axis (km), `e`, `nu0` true anomaly at t = 0 (rad),
+    `mu` (km³/s²).
+
+    **Returns:** `(cos ν, sin ν)`; trigonometric values, so there is no 2π branch to track.
+    """
+    n = jnp.sqrt(mu / a**3)
+    ecc_anomaly = solve_kepler(true_to_mean(nu0, e) + n * t, e)
+    cos_e, sin_e = jnp.cos(ecc_anomaly), jnp.sin(ecc_anomaly)
+    denom = 1.0 - e * cos_e
+    return (cos_e - e) / denom, jnp.sqrt(1.0 - e**2) * sin_e / denom
+
+
+def _rot1(angle: ScalarLike) -> Matrix3:
+    c, s = jnp.cos(angle), jnp.sin(angle)
+    o, z = jnp.ones_like(c), jnp.zeros_like(c)
+    return jnp.array([[o, z, z], [z, c, s], [z, -s, c]])
+
+
+def _rot3(angle: ScalarLike) -> Matrix3:
+    c, s = jnp.cos(angle), jnp.sin(angle)
+    o, z = jnp.ones_like(c), jnp.zeros_like(c)
+    return jnp.array([[c, s, z], [-s, c, z], [z, z, o]])
+
+
+def eci_to_perifocal(i: ScalarLike, raan: ScalarLike, argp: ScalarLike) -> Matrix3:
+    """Rotation ECI → perifocal frame (x to perigee, z along h) for angles i, Ω, ω (rad)."""
+    return _rot3(argp) @ _rot1(i) @ _rot3(raan)
+
+
+def keplerian_hill_rotation(i: ScalarLike, raan: ScalarLike, arg_lat: ScalarLike) -> Matrix3:
+    """Rotation ECI → Hill frame of a Keplerian orbit; rows are x̂ (radial), ŷ, ẑ (normal).
+
+    `arg_lat` is the argument of latitude θ = ω + ν (rad).
+    """
+    return _rot3(arg_lat) @ _rot1(i) @ _rot3(raan)
+
+
+def hill_rotation_from_rv(r: Vector3, v: Vector3) -> Matrix3:
+    """Rotation ECI → osculating Hill frame of the orbit through (r, v): rows x̂ = r/|r|,
+    ẑ = h/|h| with h = r × v, ŷ = ẑ × x̂."""
+    x_hat = r / jnp.linalg.norm(r)
+    h = jnp.cross(r, v)
+    z_hat = h / jnp.linalg.norm(h)
+    y_hat = jnp.cross(z_hat, x_hat)
+    return jnp.stack([x_hat, y_hat, z_hat])
+
+
+def elements_to_rv(a: ScalarLike, e: ScalarLike, i: ScalarLike, raan: ScalarLike,
+                   argp: ScalarLike, cos_nu: ScalarLike, sin_nu: ScalarLike,
+                   mu: ScalarLike) -> tuple[Vector3, Vector3]:
+    """ECI position (km) and velocity (km/s) from classical elements, true anomaly as cos/sin."""
+    p = a * (1.0 - e**2)
+    r = p / (1.0 + e * cos_nu)
+    r_pf = jnp.stack([r * cos_nu, r * sin_nu, jnp.zeros_like(r)])
+    v_pf = jnp.sqrt(mu / p) * jnp.stack([-sin_nu, e + cos_nu, jnp.zeros_like(r)])
+    to_eci = eci_to_perifocal(i, raan, argp).T
+    return to_eci @ r_pf, to_eci @ v_pf

@@ -1,0 +1,93 @@
+"""The four dynamics models of SPEC §3 behind one interface.
+
+A `Model` is a stateless `equinox.Module` (so it can be passed through `eqx.filter_jit` as a
+static argument) bundling a vector field `f(t, x, U, params)` on its own state with the maps
+between that state and the Hill state. For the Hill-frame models the maps are the identity.
+"""
+
+from typing import ClassVar
+
+import equinox as eqx
+
+from ._custom_types import Array, Control, HillState, ScalarLike
+from ._hill_models import hcw, j2, kepler
+from ._params import DynamicsParams
+from ._truth import truth, truth_initial_state, truth_to_hill
+
+
+class Model(eqx.Module):
+    """A dynamics model: vector field on its own state plus maps to and from the Hill state."""
+
+    name: ClassVar[str]
+    state_dim: ClassVar[int]
+    description: ClassVar[str]
+
+    def vector_field(self, t: ScalarLike, x: Array, U: Control, params: DynamicsParams) -> Array:
+        """ẋ (model state units per s) at time t (s) under control U (km/s², Hill frame)."""
+        raise NotImplementedError
+
+    def initial_state(self, X_hill: HillState, params: DynamicsParams) -> Array:
+        """Model state at t = 0 for a deputy at Hill state `X_hill`."""
+        return X_hill
+
+    def to_hill(self, x: Array, params: DynamicsParams) -> HillState:
+        """Hill state of the deputy from the model state."""
+        return x
+
+
+class HCW(Model):
+    name: ClassVar[str] = "hcw"
+    state_dim: ClassVar[int] = 6
+    description: ClassVar[str] = "linear HCW, circular chief of radius a"
+
+    def vector_field(self, t, x, U, params):
+        return hcw(t, x, U, params)
+
+
+class Kepler(Model):
+    name: ClassVar[str] = "kepler"
+    state_dim: ClassVar[int] = 6
+    description: ClassVar[str] = "nonlinear relative motion, Keplerian eccentric chief"
+
+    def vector_field(self, t, x, U, params):
+        return kepler(t, x, U, params)
+
+
+class DifferentialJ2(Model):
+    name: ClassVar[str] = "j2"
+    state_dim: ClassVar[int] = 6
+    description: ClassVar[str] = "nonlinear + exact differential J2, Keplerian Hill frame"
+
+    def vector_field(self, t, x, U, params):
+        return j2(t, x, U, params)
+
+
+class InertialTruth(Model):
+    name: ClassVar[str] = "truth"
+    state_dim: ClassVar[int] = 12
+    description: ClassVar[str] = "chief and deputy in ECI, two-body ± J2, osculating Hill output"
+
+    def vector_field(self, t, x, U, params):
+        return truth(t, x, U, params)
+
+    def initial_state(self, X_hill, params):
+        return truth_initial_state(X_hill, params)
+
+    def to_hill(self, x, params):
+        return truth_to_hill(x, params)
+
+
+MODELS: dict[str, Model] = {m.name: m for m in (HCW(), Kepler(), DifferentialJ2(),
+                                                 InertialTruth())}
+"""Every model by its CLI name."""
+
+
+def get_model(name: str | Model) -> Model:
+    """The model called `name` (one of `MODELS`); a `Model` is returned unchanged."""
+    if isinstance(name, Model):
+        return name
+    try:
+        return MODELS[name]
+    except KeyError:
+        raise ValueError(f"unknown model {name!r}: choose one of {', '.join(MODELS)}") from None
+

@@ -1,0 +1,58 @@
+"""Kepler's equation and orbit geometry against closed forms and finite differences."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+import reference
+
+import sff_jax as sj
+from sff_jax._kepler import hill_rotation_from_rv, keplerian_hill_rotation, true_to_mean
+
+ECCENTRICITIES = [0.0, 1e-6, 0.15, 0.5, 0.9, 0.99]
+
+
+@pytest.mark.parametrize("e", ECCENTRICITIES)
+def test_kepler_equation_residual_at_round_off(e):
+    m = jnp.linspace(-20.0, 20.0, 2001)
+    ecc = jax.vmap(sj.solve_kepler, in_axes=(0, None))(m, e)
+    residual = ecc - e * jnp.sin(ecc) - m
+    assert jnp.max(jnp.abs(residual)) <= 8 * jnp.finfo(jnp.float64).eps * 20.0
+
+
+@pytest.mark.parametrize("e", [0.0, 0.15, 0.5, 0.9])
+def test_kepler_derivatives_match_finite_differences(e):
+    m0, h = 1.234, 1e-6
+    de_dm, de_de = jax.grad(sj.solve_kepler, argnums=(0, 1))(m0, e)
+    fd_m = (sj.solve_kepler(m0 + h, e) - sj.solve_kepler(m0 - h, e)) / (2 * h)
+    e_h = min(h, (1 - e) / 10) if e > 0 else h
+    if e > 0:
+        fd_e = (sj.solve_kepler(m0, e + e_h) - sj.solve_kepler(m0, e - e_h)) / (2 * e_h)
+        assert de_de == pytest.approx(float(fd_e), rel=1e-7)
+    assert de_dm == pytest.approx(float(fd_m), rel=1e-7)
+
+
+def test_true_anomaly_round_trip_and_period():
+    a, e, mu, nu0 = 12000.0, 0.3, 398600.4418, 0.7
+    period = 2 * np.pi * np.sqrt(a**3 / mu)
+    c0, s0 = sj.true_anomaly_at(0.0, a, e, nu0, mu)
+    c1, s1 = sj.true_anomaly_at(period, a, e, nu0, mu)
+    np.testing.assert_allclose([c0, s0], [np.cos(nu0), np.sin(nu0)], atol=1e-14)
+    np.testing.assert_allclose([c1, s1], [np.cos(nu0), np.sin(nu0)], atol=1e-12)
+    # Mean anomaly advances at the mean motion (Kepler's third law).
+    c, s = sj.true_anomaly_at(1000.0, a, e, nu0, mu)
+    m1 = true_to_mean(jnp.arctan2(s, c), e)
+    n = np.sqrt(mu / a**3)
+    np.testing.assert_allclose(np.mod(m1 - true_to_mean(nu0, e), 2 * np.pi), n * 1000.0,
+                               rtol=1e-12)
+
+
+def test_elements_to_rv_matches_reference_and_hill_rotation():
+    a, e, i, raan, argp, nu, mu = 9000.0, 0.2, 0.9, 0.4, 1.1, 2.3, 398600.4418
+    r, v = sj.elements_to_rv(a, e, i, raan, argp, jnp.cos(nu), jnp.sin(nu), mu)
+    r_ref, v_ref = reference.elements_to_rv(a, e, i, raan, argp, nu, mu)
+    np.testing.assert_allclose(r, r_ref, rtol=1e-14, atol=1e-10)
+    np.testing.assert_allclose(v, v_ref, rtol=1e-14, atol=1e-14)
+    # The Keplerian Hill rotation from (i, Ω, θ) equals the one built from r and v.
+    np.testing.assert_allclose(keplerian_hill_rotation(i, raan, argp + nu),
+                               hill_rotation_from_rv(r, v), atol=1e-14)
