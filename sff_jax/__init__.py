@@ -9,74 +9,50 @@ import jax as _jax
 
 _jax.config.update("jax_enable_x64", True)
 
-from ._constants import (  # noqa: E402
-    J2_EARTH as J2_EARTH,
-    MU_EARTH_KM3_S2 as MU_EARTH_KM3_S2,
-    MU_THESIS_KM3_S2 as MU_THESIS_KM3_S2,
-    R_EARTH_KM as R_EARTH_KM,
-)
-from ._gravity import (  # noqa: E402
-    j2_acceleration as j2_acceleration,
-    two_body_acceleration as two_body_acceleration,
-)
-from ._hill_models import (  # noqa: E402
-    differential_j2_acceleration as differential_j2_acceleration,
-    hcw as hcw,
-    j2 as j2,
-    kepler as kepler,
-    keplerian_chief as keplerian_chief,
-)
-from ._kepler import (  # noqa: E402
-    elements_to_rv as elements_to_rv,
-    solve_kepler as solve_kepler,
-    true_anomaly_at as true_anomaly_at,
-)
-from ._models import (  # noqa: E402
-    HCW as HCW,
-    MODELS as MODELS,
-    DifferentialJ2 as DifferentialJ2,
-    InertialTruth as InertialTruth,
-    Kepler as Kepler,
-    Model as Model,
-    get_model as get_model,
-)
-from ._params import (  # noqa: E402
-    DynamicsParams as DynamicsParams,
-    RelativeOrbitParams as RelativeOrbitParams,
-    ScenarioParams as ScenarioParams,
-)
-from ._presets import (  # noqa: E402
-    DEFAULT_SCENARIO as DEFAULT_SCENARIO,
-    PRESETS as PRESETS,
-    get_scenario as get_scenario,
-)
-from ._relative_orbit import (  # noqa: E402
-    initial_state as initial_state,
-    relative_orbit_state as relative_orbit_state,
-    target_state as target_state,
-)
-from ._scenario import (  # noqa: E402
-    ChiefElements as ChiefElements,
-    PlantOverride as PlantOverride,
-    RelativeOrbit as RelativeOrbit,
-    Scenario as Scenario,
-    ScenarioError as ScenarioError,
-)
-from ._scenario_file import (  # noqa: E402
-    load_scenario as load_scenario,
-    scenario_from_mapping as scenario_from_mapping,
-    scenario_to_toml as scenario_to_toml,
-)
-from ._simulate import (  # noqa: E402
-    Trajectory as Trajectory,
-    propagate as propagate,
-    simulate as simulate,
-    simulate_feedback as simulate_feedback,
-)
-from ._truth import (  # noqa: E402
-    truth as truth,
-    truth_initial_state as truth_initial_state,
-    truth_to_hill as truth_to_hill,
-)
+from ._constants import J2_EARTH as J2_EARTH
+from ._constants import MU_EARTH_KM3_S2 as MU_EARTH_KM3_S2
+from ._constants import MU_THESIS_KM3_S2 as MU_THESIS_KM3_S2
+from ._constants import R_EARTH_KM as R_EARTH_KM
+from ._gravity import j2_acceleration as j2_acceleration
+from ._gravity import two_body_acceleration as two_body_acceleration
+from ._hill_models import differential_j2_acceleration as differential_j2_acceleration
+from ._hill_models import hcw as hcw
+from ._hill_models import j2 as j2
+from ._hill_models import kepler as kepler
+from ._hill_models import keplerian_chief as keplerian_chief
+from ._kepler import elements_to_rv as elements_to_rv
+from ._kepler import solve_kepler as solve_kepler
+from ._kepler import true_anomaly_at as true_anomaly_at
+from ._models import HCW as HCW
+from ._models import MODELS as MODELS
+from ._models import DifferentialJ2 as DifferentialJ2
+from ._models import InertialTruth as InertialTruth
+from ._models import Kepler as Kepler
+from ._models import Model as Model
+from ._models import get_model as get_model
+from ._params import DynamicsParams as DynamicsParams
+from ._params import RelativeOrbitParams as RelativeOrbitParams
+from ._params import ScenarioParams as ScenarioParams
+from ._presets import DEFAULT_SCENARIO as DEFAULT_SCENARIO
+from ._presets import PRESETS as PRESETS
+from ._presets import get_scenario as get_scenario
+from ._relative_orbit import initial_state as initial_state
+from ._relative_orbit import relative_orbit_state as relative_orbit_state
+from ._relative_orbit import target_state as target_state
+from ._scenario import ChiefElements as ChiefElements
+from ._scenario import PlantOverride as PlantOverride
+from ._scenario import RelativeOrbit as RelativeOrbit
+from ._scenario import Scenario as Scenario
+from ._scenario import ScenarioError as ScenarioError
+from ._scenario_file import load_scenario as load_scenario
+from ._scenario_file import scenario_from_mapping as scenario_from_mapping
+from ._scenario_file import scenario_to_toml as scenario_to_toml
+from ._simulate import Trajectory as Trajectory
+from ._simulate import propagate as propagate
+from ._simulate import simulate as simulate
+from ._simulate import simulate_feedback as simulate_feedback
+from ._truth import truth as truth
+from ._truth import truth_initial_state as truth_initial_state
+from ._truth import truth_to_hill as truth_to_hill
 
 __version__ = "0.1.0"

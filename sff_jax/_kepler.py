@@ -47,7 +47,8 @@ def _solve_kepler_jvp(primals, tangents):
 
 def true_to_eccentric(nu: ScalarLike, e: ScalarLike) -> Scalar:
     """Eccentric anomaly E (rad) from true anomaly ν (rad), on the same branch as ν."""
-    return 2.0 * jnp.arctan2(jnp.sqrt(1.0 - e) * jnp.sin(nu / 2), jnp.sqrt(1.0 + e) * jnp.cos(nu / 2))
+    return 2.0 * jnp.arctan2(jnp.sqrt(1.0 - e) * jnp.sin(nu / 2),
+                             jnp.sqrt(1.0 + e) * jnp.cos(nu / 2))
 
 
 def true_to_mean(nu: ScalarLike, e: ScalarLike) -> Scalar:

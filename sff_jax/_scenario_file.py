@@ -50,7 +50,7 @@ def scenario_from_mapping(doc: dict, name: str = "custom") -> Scenario:
     chief = _table(doc, "chief", "chief")
     _keys(chief, "chief", _CHIEF_KEYS, _CHIEF_OPTIONAL)
     deputy = _table(doc, "deputy", "deputy")
-    _keys(deputy, "deputy", ("initial", "final"))
+    _keys(deputy, "deputy", (), ("initial", "final"))
     orbits = {}
     for which in ("initial", "final"):
         table = _table(deputy, which, f"deputy.{which}")

@@ -93,8 +93,8 @@ def simulate(model: Model, params: DynamicsParams, X0: HillState,
     Each interval is its own adaptive solve, so the integrator never steps across a control
     discontinuity.
     """
-    return _simulate(model, _f64_tree(params), _f64(X0), _f64(controls), _f64(dt), rtol, atol, max_steps,
-                     throw)
+    return _simulate(model, _f64_tree(params), _f64(X0), _f64(controls), _f64(dt), rtol, atol,
+                     max_steps, throw)
 
 
 @eqx.filter_jit
@@ -115,8 +115,8 @@ def simulate_feedback(model: Model, params: DynamicsParams, X0: HillState, law: 
     states are saved on the grid. `law` must be a JAX-traceable function (hashable when passed
     to this jitted function, e.g. a module-level function or a `jax.tree_util.Partial`).
     """
-    return _simulate_feedback(model, _f64_tree(params), _f64(X0), law, _f64(dt), n_steps, sampled, rtol,
-                              atol, max_steps, throw)
+    return _simulate_feedback(model, _f64_tree(params), _f64(X0), law, _f64(dt), n_steps,
+                              sampled, rtol, atol, max_steps, throw)
 
 
 @eqx.filter_jit

@@ -1,0 +1,105 @@
+"""The command-line interface: output formats, exit statuses, one-line errors."""
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+import reference
+
+import sff_jax as sj
+from sff_jax._cli import main
+
+
+def _run(capsys, *argv):
+    status = main(list(argv))
+    out, err = capsys.readouterr()
+    return status, out, err
+
+
+def test_scenarios_json_lists_every_preset(capsys):
+    status, out, _ = _run(capsys, "scenarios", "--json")
+    assert status == 0
+    doc = json.loads(out)
+    names = [s["name"] for s in doc["scenarios"]]
+    assert names == list(sj.PRESETS)
+    first = doc["scenarios"][0]
+    for key in ("chief", "deputy", "tf_s", "notes"):
+        assert key in first
+
+
+def test_scenarios_table(capsys):
+    status, out, _ = _run(capsys, "scenarios")
+    assert status == 0
+    for name in sj.PRESETS:
+        assert name in out
+
+
+def test_simulate_json_truth_matches_closed_form_two_body(capsys):
+    status, out, _ = _run(capsys, "simulate", "--scenario", "thesis-mpsp-circ", "--model",
+                          "truth", "--json")
+    assert status == 0
+    doc = json.loads(out)
+    for key in ("model", "scenario", "tf_s", "final_state", "target_state", "deviation"):
+        assert key in doc
+    assert doc["model"] == "truth" and doc["scenario"] == "thesis-mpsp-circ"
+    scenario = sj.get_scenario("thesis-mpsp-circ")
+    x0 = np.asarray(sj.initial_state(scenario.params()))
+    expected = reference.two_body_hill_trajectory(
+        x0, (10000.0, 0.0, 0.0, 0.0, 0.0, np.radians(10.0)), [2000.0], 398601.0)[0]
+    np.testing.assert_allclose(doc["final_state"], expected, atol=1e-9)
+    np.testing.assert_allclose(doc["deviation"],
+                               np.array(doc["final_state"]) - np.array(doc["target_state"]),
+                               atol=1e-15)
+    assert all(len(doc[k]) == 6 for k in ("final_state", "target_state", "deviation"))
+
+
+def test_simulate_hcw_stays_on_its_relative_orbit(tmp_path, capsys):
+    """Free drift on HCW from a point of a relative orbit stays on it: the deviation at t_f
+    from the same orbit (as the final orbit) is round-off."""
+    scenario = sj.get_scenario("thesis-mpsp-circ")
+    same = scenario.replace(final=scenario.initial)
+    path = tmp_path / "same.toml"
+    path.write_text(sj.scenario_to_toml(same))
+    status, out, _ = _run(capsys, "simulate", "--scenario-file", str(path), "--model", "hcw",
+                          "--json")
+    assert status == 0
+    assert np.max(np.abs(json.loads(out)["deviation"][0::2])) < 1e-9
+
+
+@pytest.mark.parametrize("argv, fragment", [
+    (["simulate", "--scenario", "nope"], "unknown scenario 'nope'"),
+    (["simulate", "--model", "cw"], "invalid choice: 'cw'"),
+    (["simulate", "--scenario", "thesis-mpsp-ecc", "--scenario-file", "x.toml"],
+     "not allowed with"),
+    (["simulate", "--scenario-file", "/nonexistent/s.toml"], "cannot read scenario file"),
+    (["frobnicate"], "invalid choice: 'frobnicate'"),
+    ([], "required"),
+])
+def test_bad_input_is_one_line_with_status_2(capsys, argv, fragment):
+    status, out, err = _run(capsys, *argv)
+    assert status == 2
+    assert out == ""
+    assert err.count("\n") == 1 and err.startswith("sff-jax: error: ")
+    assert fragment in err
+
+
+def test_bad_scenario_file_names_the_key(tmp_path, capsys):
+    path = tmp_path / "bad.toml"
+    text = sj.scenario_to_toml(sj.get_scenario("thesis-mpsp-ecc")).replace("e = 0.15", "e = 2.0")
+    path.write_text(text)
+    status, _, err = _run(capsys, "simulate", "--scenario-file", str(path))
+    assert status == 2 and "chief.e = 2.0" in err and "0 <= e < 1" in err
+
+
+def test_module_entry_point_runs_without_traceback(tmp_path):
+    bad = subprocess.run([sys.executable, "-m", "sff_jax", "simulate", "--scenario", "x"],
+                         capture_output=True, text=True, timeout=120)
+    assert bad.returncode == 2 and "Traceback" not in bad.stderr
+    good = subprocess.run([sys.executable, "-m", "sff_jax", "scenarios", "--json"],
+                          capture_output=True, text=True, timeout=120)
+    assert good.returncode == 0 and json.loads(good.stdout)["scenarios"]
+    help_ = subprocess.run([sys.executable, "-m", "sff_jax", "simulate", "--help"],
+                           capture_output=True, text=True, timeout=120)
+    assert help_.returncode == 0 and "--scenario-file" in help_.stdout
