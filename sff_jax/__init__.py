@@ -21,6 +21,7 @@ from ._hill_models import j2 as j2
 from ._hill_models import kepler as kepler
 from ._hill_models import keplerian_chief as keplerian_chief
 from ._kepler import elements_to_rv as elements_to_rv
+from ._kepler import rv_to_elements as rv_to_elements
 from ._kepler import solve_kepler as solve_kepler
 from ._kepler import true_anomaly_at as true_anomaly_at
 from ._models import HCW as HCW
@@ -47,6 +48,7 @@ from ._scenario import ScenarioError as ScenarioError
 from ._scenario_file import load_scenario as load_scenario
 from ._scenario_file import scenario_from_mapping as scenario_from_mapping
 from ._scenario_file import scenario_to_toml as scenario_to_toml
+from ._simulate import Integrator as Integrator
 from ._simulate import Trajectory as Trajectory
 from ._simulate import propagate as propagate
 from ._simulate import simulate as simulate

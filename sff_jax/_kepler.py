@@ -118,3 +118,39 @@ def elements_to_rv(a: ScalarLike, e: ScalarLike, i: ScalarLike, raan: ScalarLike
     v_pf = jnp.sqrt(mu / p) * jnp.stack([-sin_nu, e + cos_nu, jnp.zeros_like(r)])
     to_eci = eci_to_perifocal(i, raan, argp).T
     return to_eci @ r_pf, to_eci @ v_pf
+
+
+def rv_to_elements(r: Vector3, v: Vector3, mu: ScalarLike) -> tuple[Scalar, ...]:
+    """Classical elements (a km, e, i, Ω, ω, ν; angles in rad) of the orbit through ECI (r, v).
+
+    Elliptic orbits. Ω and ω are measured with the usual conventions; for equatorial or circular
+    orbits, where they are undefined, Ω = 0 and/or ω = 0 are chosen and the angle is carried by
+    the next one (ν then being the argument of latitude or true longitude), so that
+    `elements_to_rv` reproduces (r, v) in every case.
+    """
+    h = jnp.cross(r, v)
+    h_norm = jnp.linalg.norm(h)
+    r_norm = jnp.linalg.norm(r)
+    e_vec = jnp.cross(v, h) / mu - r / r_norm
+    e = jnp.linalg.norm(e_vec)
+    a = 1.0 / (2.0 / r_norm - (v @ v) / mu)
+    i = jnp.arccos(jnp.clip(h[2] / h_norm, -1.0, 1.0))
+    node = jnp.stack([-h[1], h[0], 0.0 * h[0]])  # ẑ × h
+    node_norm = jnp.linalg.norm(node)
+    tiny = 1e-12
+    equatorial = node_norm <= tiny * h_norm
+    circular = e <= tiny
+    node_hat = jnp.where(equatorial, jnp.array([1.0, 0.0, 0.0]),
+                         node / jnp.where(equatorial, 1.0, node_norm))
+    raan = jnp.where(equatorial, 0.0, jnp.arctan2(node_hat[1], node_hat[0]))
+    h_hat = h / h_norm
+    # In-plane angles measured from the node line, positive about h.
+    p_hat = jnp.cross(h_hat, node_hat)
+
+    def angle_from_node(vec):
+        return jnp.arctan2(vec @ p_hat, vec @ node_hat)
+
+    arg_lat = angle_from_node(r)
+    argp = jnp.where(circular, 0.0, angle_from_node(jnp.where(circular, r, e_vec)))
+    nu = arg_lat - argp
+    return a, e, i, raan, argp, nu

@@ -24,6 +24,28 @@ FeedbackLaw = Callable[[ScalarLike, HillState], Control]
 """u(t, X): control acceleration (km/s², Hill frame) from time (s) and Hill state."""
 
 
+class Integrator(eqx.Module):
+    """Adaptive Dopri8 settings shared by every simulation (static: a change recompiles)."""
+
+    rtol: float = eqx.field(static=True, default=DEFAULT_RTOL)
+    atol: float = eqx.field(static=True, default=DEFAULT_ATOL)
+    max_steps: int = eqx.field(static=True, default=4096)
+    """Step budget of one solve (per control interval for ZOH simulations)."""
+    throw: bool = eqx.field(static=True, default=True)
+    """Raise on failure; with False the status is returned (needed under `vmap`)."""
+    adjoint: diffrax.AbstractAdjoint = eqx.field(static=True,
+                                                 default=diffrax.RecursiveCheckpointAdjoint())
+    """How derivatives pass through the solves: the default supports reverse mode;
+    `diffrax.ForwardMode()` supports forward mode (`jax.jvp`, `jax.jacfwd`)."""
+
+    def solve(self, field, x0, args, t0, t1, saveat, dt0=None) -> diffrax.Solution:
+        return diffrax.diffeqsolve(
+            diffrax.ODETerm(field), diffrax.Dopri8(), t0, t1, dt0=dt0, y0=x0, args=args,
+            saveat=saveat,
+            stepsize_controller=diffrax.PIDController(rtol=self.rtol, atol=self.atol),
+            max_steps=self.max_steps, throw=self.throw, adjoint=self.adjoint)
+
+
 class Trajectory(eqx.Module):
     """A simulated trajectory on the grid t_k = k·Δt, k = 0…N."""
 
@@ -48,28 +70,20 @@ def _f64_tree(tree):
     return jax.tree.map(_f64, tree)
 
 
-def _term(model: Model) -> diffrax.ODETerm:
-    return diffrax.ODETerm(lambda t, x, args: model.vector_field(t, x, args[1], args[0]))
+def _controlled_field(model: Model):
+    return lambda t, x, args: model.vector_field(t, x, args[1], args[0])
 
 
-def _solve(model: Model, params: DynamicsParams, x0: Array, u: Control, t0, t1, saveat,
-           rtol: float, atol: float, max_steps: int, throw: bool,
-           dt0=None) -> diffrax.Solution:
-    return diffrax.diffeqsolve(
-        _term(model), diffrax.Dopri8(), t0, t1, dt0=dt0, y0=x0, args=(params, u),
-        saveat=saveat, stepsize_controller=diffrax.PIDController(rtol=rtol, atol=atol),
-        max_steps=max_steps, throw=throw)
-
-
-def _zoh_scan(model, params, x0, dt, n_steps, control_at, rtol, atol, max_steps, throw):
+def _zoh_scan(model, params, x0, dt, n_steps, control_at, integrator: Integrator):
     """Integrate interval by interval; `control_at(k, t_k, X_k)` gives the held control."""
+    field = _controlled_field(model)
 
     def step(carry, k):
         x, ok = carry
         t0 = k * dt
         u = control_at(k, t0, model.to_hill(x, params))
-        sol = _solve(model, params, x, u, t0, t0 + dt, diffrax.SaveAt(t1=True), rtol, atol,
-                     max_steps, throw, dt0=dt)
+        sol = integrator.solve(field, x, (params, u), t0, t0 + dt, diffrax.SaveAt(t1=True),
+                               dt0=dt)
         x_next = sol.ys[-1]
         return (x_next, ok & (sol.result == diffrax.RESULTS.successful)), (x_next, u)
 
@@ -83,59 +97,58 @@ def _zoh_scan(model, params, x0, dt, n_steps, control_at, rtol, atol, max_steps,
 
 def simulate(model: Model, params: DynamicsParams, X0: HillState,
              controls: Float[Array, "N 3"], dt: ScalarLike, *, rtol: float = DEFAULT_RTOL,
-             atol: float = DEFAULT_ATOL, max_steps: int = 4096, throw: bool = True) -> Trajectory:
+             atol: float = DEFAULT_ATOL, max_steps: int = 4096, throw: bool = True,
+             adjoint: diffrax.AbstractAdjoint | None = None) -> Trajectory:
     """Simulate `model` under a control history held constant on each [t_k, t_k + Δt).
 
     **Arguments:** `X0` the Hill state at t = 0 (6,); `controls` (N, 3) km/s² in the Hill frame;
-    `dt` the step Δt (s); `rtol`, `atol` the adaptive Dopri8 tolerances; `max_steps` per
-    interval; `throw=False` reports failures in `Trajectory.success` instead of raising.
+    `dt` the step Δt (s); `rtol`, `atol`, `max_steps`, `throw`, `adjoint`: see
+    `Integrator` (`max_steps` per interval).
 
     Each interval is its own adaptive solve, so the integrator never steps across a control
     discontinuity.
     """
-    return _simulate(model, _f64_tree(params), _f64(X0), _f64(controls), _f64(dt), rtol, atol,
-                     max_steps, throw)
+    integrator = _integrator(rtol, atol, max_steps, throw, adjoint)
+    return _simulate(model, _f64_tree(params), _f64(X0), _f64(controls), _f64(dt), integrator)
 
 
 @eqx.filter_jit
-def _simulate(model, params, X0, controls, dt, rtol, atol, max_steps, throw):
+def _simulate(model, params, X0, controls, dt, integrator):
     x0 = model.initial_state(X0, params)
     return _zoh_scan(model, params, x0, dt, controls.shape[0], lambda k, t, X: controls[k],
-                     rtol, atol, max_steps, throw)
+                     integrator)
 
 
 def simulate_feedback(model: Model, params: DynamicsParams, X0: HillState, law: FeedbackLaw,
                       dt: ScalarLike, n_steps: int, *, sampled: bool = True,
                       rtol: float = DEFAULT_RTOL, atol: float = DEFAULT_ATOL,
-                      max_steps: int = 4096, throw: bool = True) -> Trajectory:
+                      max_steps: int = 4096, throw: bool = True,
+                      adjoint: diffrax.AbstractAdjoint | None = None) -> Trajectory:
     """Simulate `model` in closed loop with the feedback law `law(t, X_hill) -> U`.
 
     `sampled=True` (digital control, as in the thesis): U_k = law(t_k, X_k) is held on
-    [t_k, t_k + Δt). `sampled=False`: the law acts continuously inside the vector field and the
-    states are saved on the grid. `law` must be a JAX-traceable function (hashable when passed
-    to this jitted function, e.g. a module-level function or a `jax.tree_util.Partial`).
+    [t_k, t_k + Δt). `sampled=False`: the law acts continuously inside the vector field, the
+    states are saved on the grid and `max_steps` is the budget per Δt. `law` must be
+    JAX-traceable and hashable (a module-level function or a `jax.tree_util.Partial`).
+    `rtol`, `atol`, `throw`, `adjoint`: see `Integrator`.
     """
+    integrator = _integrator(rtol, atol, max_steps if sampled else max_steps * n_steps, throw,
+                             adjoint)
     return _simulate_feedback(model, _f64_tree(params), _f64(X0), law, _f64(dt), n_steps,
-                              sampled, rtol, atol, max_steps, throw)
+                              sampled, integrator)
 
 
 @eqx.filter_jit
-def _simulate_feedback(model, params, X0, law, dt, n_steps, sampled, rtol, atol, max_steps,
-                       throw):
+def _simulate_feedback(model, params, X0, law, dt, n_steps, sampled, integrator):
     x0 = model.initial_state(X0, params)
     if sampled:
-        return _zoh_scan(model, params, x0, dt, n_steps, lambda k, t, X: law(t, X), rtol, atol,
-                         max_steps, throw)
+        return _zoh_scan(model, params, x0, dt, n_steps, lambda k, t, X: law(t, X), integrator)
 
     def field(t, x, args):
         return model.vector_field(t, x, law(t, model.to_hill(x, params)), params)
 
     ts = dt * jnp.arange(n_steps + 1, dtype=jnp.float64)
-    sol = diffrax.diffeqsolve(
-        diffrax.ODETerm(field), diffrax.Dopri8(), ts[0], ts[-1], dt0=dt, y0=x0,
-        saveat=diffrax.SaveAt(ts=ts), stepsize_controller=diffrax.PIDController(rtol=rtol,
-                                                                                 atol=atol),
-        max_steps=max_steps * n_steps, throw=throw)
+    sol = integrator.solve(field, x0, None, ts[0], ts[-1], diffrax.SaveAt(ts=ts), dt0=dt)
     states = jax.vmap(model.to_hill, in_axes=(0, None))(sol.ys, params)
     controls = jax.vmap(law)(ts[:-1], states[:-1])
     return Trajectory(ts=ts, states=states, model_states=sol.ys, controls=controls,
@@ -144,15 +157,24 @@ def _simulate_feedback(model, params, X0, law, dt, n_steps, sampled, rtol, atol,
 
 def propagate(model: Model, params: DynamicsParams, X0: HillState, ts: Float[Array, " K"], *,
               rtol: float = DEFAULT_RTOL, atol: float = DEFAULT_ATOL, max_steps: int = 65536,
-              throw: bool = True) -> Float[Array, "K 6"]:
+              throw: bool = True,
+              adjoint: diffrax.AbstractAdjoint | None = None) -> Float[Array, "K 6"]:
     """Free drift (U = 0) from the Hill state `X0` at t = 0: Hill states at the times `ts` (s,
-    increasing, ts[-1] > 0), one adaptive solve."""
-    return _propagate(model, _f64_tree(params), _f64(X0), _f64(ts), rtol, atol, max_steps, throw)
+    increasing, ts[-1] > 0), one adaptive solve. Options: see `Integrator`."""
+    integrator = _integrator(rtol, atol, max_steps, throw, adjoint)
+    return _propagate(model, _f64_tree(params), _f64(X0), _f64(ts), integrator)
 
 
 @eqx.filter_jit
-def _propagate(model, params, X0, ts, rtol, atol, max_steps, throw):
+def _propagate(model, params, X0, ts, integrator):
     x0 = model.initial_state(X0, params)
-    sol = _solve(model, params, x0, jnp.zeros(3), jnp.zeros(()), ts[-1],
-                 diffrax.SaveAt(ts=ts), rtol, atol, max_steps, throw)
+    sol = integrator.solve(_controlled_field(model), x0, (params, jnp.zeros(3)), jnp.zeros(()),
+                           ts[-1], diffrax.SaveAt(ts=ts))
     return jax.vmap(model.to_hill, in_axes=(0, None))(sol.ys, params)
+
+
+def _integrator(rtol, atol, max_steps, throw, adjoint) -> Integrator:
+    adjoint = diffrax.RecursiveCheckpointAdjoint() if adjoint is None else adjoint
+    return Integrator(rtol=float(rtol), atol=float(atol), max_steps=int(max_steps),
+                      throw=bool(throw), adjoint=adjoint)
+

@@ -56,3 +56,26 @@ def test_elements_to_rv_matches_reference_and_hill_rotation():
     # The Keplerian Hill rotation from (i, Ω, θ) equals the one built from r and v.
     np.testing.assert_allclose(keplerian_hill_rotation(i, raan, argp + nu),
                                hill_rotation_from_rv(r, v), atol=1e-14)
+
+
+@pytest.mark.parametrize("elements", [
+    (9000.0, 0.2, 0.9, 0.4, 1.1, 2.3),
+    (42164.0, 0.0, 0.3, 1.0, 0.0, 0.5),     # circular: ω undefined
+    (7000.0, 0.1, 0.0, 0.0, 0.7, -1.0),     # equatorial: Ω undefined
+    (7000.0, 0.0, 0.0, 0.0, 0.0, 2.0),      # circular equatorial
+    (26000.0, 0.7, 1.1, 4.0, 5.0, 3.0),
+])
+def test_rv_to_elements_inverts_elements_to_rv(elements):
+    a, e, i, raan, argp, nu = elements
+    mu = 398600.4418
+    r, v = sj.elements_to_rv(a, e, i, raan, argp, jnp.cos(nu), jnp.sin(nu), mu)
+    back = sj.rv_to_elements(r, v, mu)
+    r2, v2 = sj.elements_to_rv(*back[:5], jnp.cos(back[5]), jnp.sin(back[5]), mu)
+    np.testing.assert_allclose(r2, r, rtol=1e-12, atol=1e-8)
+    np.testing.assert_allclose(v2, v, rtol=1e-12, atol=1e-12)
+    assert float(back[0]) == pytest.approx(a, rel=1e-12)
+    assert float(back[1]) == pytest.approx(e, abs=1e-12)
+    assert float(back[2]) == pytest.approx(i, abs=1e-12)
+    if e > 0 and i > 0:
+        np.testing.assert_allclose(np.mod(np.array(back[3:]) - np.array([raan, argp, nu]) + np.pi,
+                                          2 * np.pi) - np.pi, 0.0, atol=1e-9)

@@ -175,3 +175,21 @@ def test_failure_is_reported_not_hidden():
     with pytest.raises(Exception, match="max_steps"):
         sj.simulate(sj.MODELS["kepler"], p.dynamics, sj.initial_state(p), jnp.zeros((3, 3)),
                     2000.0, max_steps=2)
+
+
+def test_forward_mode_through_the_simulator_equals_reverse_mode():
+    import diffrax
+
+    p = sj.get_scenario("thesis-mpsp-ecc").params()
+    x0 = sj.initial_state(p)
+
+    def final_state(controls, adjoint=None):
+        return sj.simulate(sj.MODELS["truth"], p.dynamics, x0, controls, p.dt,
+                           adjoint=adjoint).states[-1]
+
+    controls = 1e-6 * jnp.ones((8, 3))
+    fwd = jax.jacfwd(lambda c: final_state(c, diffrax.ForwardMode()))(controls)
+    rev = jax.jacrev(final_state)(controls)
+    np.testing.assert_allclose(fwd, rev, rtol=1e-10, atol=1e-16)
+    # Position sensitivity to the first control ≈ (t_f − t_0 − Δt/2)·Δt in the same axis.
+    assert float(fwd[0, 0, 0]) == pytest.approx(7.5, rel=1e-3)
