@@ -135,10 +135,10 @@ class Scenario:
         mu = _check_number("model.mu_km3_s2", self.mu_km3_s2)
         if mu <= 0:
             raise ScenarioError(f"model.mu_km3_s2 = {mu}: gravitational parameter must be > 0")
-        for key, value in (("weights.q", self.q_weight), ("weights.r", self.r_weight)):
-            if _check_number(key, value) < 0 or (key == "weights.r" and value == 0):
-                rule = "must be > 0" if key == "weights.r" else "must be >= 0"
-                raise ScenarioError(f"{key} = {value}: {rule}")
+        if _check_number("weights.q", self.q_weight) < 0:
+            raise ScenarioError(f"weights.q = {self.q_weight}: state weight must be >= 0")
+        if _check_number("weights.r", self.r_weight) <= 0:
+            raise ScenarioError(f"weights.r = {self.r_weight}: control weight must be > 0")
         for key, value in (("model.j2", self.j2),
                            ("chief.allow_subsurface_perigee", self.allow_subsurface_perigee)):
             if not isinstance(value, bool):
