@@ -52,6 +52,7 @@ from ._simulate import Integrator as Integrator
 from ._simulate import Trajectory as Trajectory
 from ._simulate import propagate as propagate
 from ._simulate import simulate as simulate
+from ._simulate import simulate_controller as simulate_controller
 from ._simulate import simulate_feedback as simulate_feedback
 from ._truth import truth as truth
 from ._truth import truth_initial_state as truth_initial_state

@@ -1,5 +1,6 @@
 """Relative-orbit parameters → Hill state (SPEC §5; thesis eqns eqnsf–eqnsl, erratum 1)."""
 
+import jax
 import jax.numpy as jnp
 
 from ._custom_types import HillState, ScalarLike
@@ -35,3 +36,10 @@ def initial_state(params: ScenarioParams) -> HillState:
 def target_state(params: ScenarioParams) -> HillState:
     """X*(t_f): the final relative orbit at t = t_f."""
     return relative_orbit_state(params.final, params.tf, params.dynamics.mean_motion)
+
+
+def relative_orbit_rate(orbit: RelativeOrbitParams, t: ScalarLike,
+                        omega: ScalarLike) -> HillState:
+    """Time derivative d/dt of `relative_orbit_state` (km/s, km/s²): Ẋ_d of a tracked orbit."""
+    return jax.jvp(lambda s: relative_orbit_state(orbit, s, omega), (jnp.asarray(t, float),),
+                   (jnp.ones(()),))[1]

@@ -74,25 +74,28 @@ def _controlled_field(model: Model):
     return lambda t, x, args: model.vector_field(t, x, args[1], args[0])
 
 
-def _zoh_scan(model, params, x0, dt, n_steps, control_at, integrator: Integrator):
-    """Integrate interval by interval; `control_at(k, t_k, X_k)` gives the held control."""
+def _zoh_scan(model, params, x0, dt, n_steps, control_at, cstate0, integrator: Integrator):
+    """Integrate interval by interval. `control_at(k, t_k, X_k, c) -> (U_k, c)` gives the
+    control held on [t_k, t_k + Δt) and updates the controller state c."""
     field = _controlled_field(model)
 
     def step(carry, k):
-        x, ok = carry
+        x, c, ok = carry
         t0 = k * dt
-        u = control_at(k, t0, model.to_hill(x, params))
+        u, c = control_at(k, t0, model.to_hill(x, params), c)
         sol = integrator.solve(field, x, (params, u), t0, t0 + dt, diffrax.SaveAt(t1=True),
                                dt0=dt)
         x_next = sol.ys[-1]
-        return (x_next, ok & (sol.result == diffrax.RESULTS.successful)), (x_next, u)
+        ok = ok & (sol.result == diffrax.RESULTS.successful)
+        return (x_next, c, ok), (x_next, u)
 
     ks = jnp.arange(n_steps)
-    (_, ok), (xs, us) = jax.lax.scan(step, (x0, jnp.array(True)), ks)
+    (_, c, ok), (xs, us) = jax.lax.scan(step, (x0, cstate0, jnp.array(True)), ks)
     model_states = jnp.concatenate([x0[None], xs])
     states = jax.vmap(model.to_hill, in_axes=(0, None))(model_states, params)
     ts = dt * jnp.arange(n_steps + 1, dtype=jnp.float64)
-    return Trajectory(ts=ts, states=states, model_states=model_states, controls=us, success=ok)
+    traj = Trajectory(ts=ts, states=states, model_states=model_states, controls=us, success=ok)
+    return traj, c
 
 
 def simulate(model: Model, params: DynamicsParams, X0: HillState,
@@ -115,8 +118,8 @@ def simulate(model: Model, params: DynamicsParams, X0: HillState,
 @eqx.filter_jit
 def _simulate(model, params, X0, controls, dt, integrator):
     x0 = model.initial_state(X0, params)
-    return _zoh_scan(model, params, x0, dt, controls.shape[0], lambda k, t, X: controls[k],
-                     integrator)
+    return _zoh_scan(model, params, x0, dt, controls.shape[0],
+                     lambda k, t, X, c: (controls[k], c), None, integrator)[0]
 
 
 def simulate_feedback(model: Model, params: DynamicsParams, X0: HillState, law: FeedbackLaw,
@@ -142,7 +145,8 @@ def simulate_feedback(model: Model, params: DynamicsParams, X0: HillState, law: 
 def _simulate_feedback(model, params, X0, law, dt, n_steps, sampled, integrator):
     x0 = model.initial_state(X0, params)
     if sampled:
-        return _zoh_scan(model, params, x0, dt, n_steps, lambda k, t, X: law(t, X), integrator)
+        return _zoh_scan(model, params, x0, dt, n_steps, lambda k, t, X, c: (law(t, X), c),
+                         None, integrator)[0]
 
     def field(t, x, args):
         return model.vector_field(t, x, law(t, model.to_hill(x, params)), params)
@@ -153,6 +157,32 @@ def _simulate_feedback(model, params, X0, law, dt, n_steps, sampled, integrator)
     controls = jax.vmap(law)(ts[:-1], states[:-1])
     return Trajectory(ts=ts, states=states, model_states=sol.ys, controls=controls,
                       success=sol.result == diffrax.RESULTS.successful)
+
+
+def simulate_controller(model: Model, params: DynamicsParams, X0: HillState,
+                        controller: Callable, state0, dt: ScalarLike, n_steps: int, *,
+                        rtol: float = DEFAULT_RTOL, atol: float = DEFAULT_ATOL,
+                        max_steps: int = 4096, throw: bool = True,
+                        adjoint: diffrax.AbstractAdjoint | None = None):
+    """Simulate `model` under a sampled controller with internal state.
+
+    `controller(t_k, X_k, c) -> (U_k, c)` is called once per step with the Hill state; U_k is
+    held on [t_k, t_k + Δt); `c` is any pytree (initially `state0`) the controller carries, e.g.
+    a plan or a worst-status record. `controller` must be hashable (an `equinox.Module`
+    holding its arrays works and never recompiles for new numbers).
+
+    **Returns:** `(Trajectory, final controller state)`. Options: see `Integrator`.
+    """
+    integrator = _integrator(rtol, atol, max_steps, throw, adjoint)
+    return _simulate_controller(model, _f64_tree(params), _f64(X0), controller, state0,
+                                _f64(dt), n_steps, integrator)
+
+
+@eqx.filter_jit
+def _simulate_controller(model, params, X0, controller, state0, dt, n_steps, integrator):
+    x0 = model.initial_state(X0, params)
+    return _zoh_scan(model, params, x0, dt, n_steps,
+                     lambda k, t, X, c: controller(t, X, c), state0, integrator)
 
 
 def propagate(model: Model, params: DynamicsParams, X0: HillState, ts: Float[Array, " K"], *,

@@ -1,0 +1,99 @@
+"""Finite-time SDRE with a hard terminal constraint (thesis chapter 5.2, erratum 5).
+
+At every step t_k the SDC system is frozen at X_k and the two-point boundary-value problem of
+Ẋ = A(X_k)X + BU, min ½∫(XᵀQX + UᵀRU)dt, X(t_f) = X_f is solved in closed form with the
+Hamiltonian H = [[A, −BR⁻¹Bᵀ], [−Q, −Aᵀ]] (erratum 5: −Q) and Φ = expm(H(t_f − t_k)):
+λ_k = Φ₁₂⁻¹(X_f − Φ₁₁X_k) (eq. LAMBDA_TO_CALC), U = −R⁻¹Bᵀλ (eq. Optimal_control).
+
+Ill-conditioning near t_f: Φ₁₂ ~ the controllability Gramian of the remaining horizon, whose
+condition number grows like 1/(t_f − t)⁴ (and whose inverse turns any residual error into a
+control ~ 1/(t_f − t)²). Two measures keep the last steps bounded:
+1. Φ₁₂λ = r is solved after row and column equilibration (positions vs velocities differ by
+   orders of magnitude), which keeps the solve accurate whatever the horizon.
+2. In the last `freeze_steps` steps the plan is no longer re-solved: the control follows the
+   last plan (X_j, λ_j, A_j), λ(t) from expm(H_j(t − t_j))[X_j; λ_j]. That plan already meets the
+   terminal constraint, so nothing is divided by a vanishing Gramian.
+Each step holds the plan's control at the middle of the step, t_k + Δt/2 (second-order
+accurate ZOH sampling of the continuous plan), rather than at t_k.
+"""
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+from jax.scipy.linalg import expm
+
+from ._custom_types import Array, Control, Float, HillState, Scalar, ScalarLike
+from ._lqr import weight_matrices
+from ._params import DynamicsParams, ScenarioParams
+from ._relative_orbit import target_state
+from ._sdc import HILL_B, sdc_matrix
+from ._status import Status
+
+
+class FSDREPlan(eqx.Module):
+    """The current two-point-boundary-value plan and the worst outcome so far."""
+
+    t: Scalar
+    """Time the plan was made, s."""
+    X: HillState
+    lam: Float[Array, "6"]
+    H: Float[Array, "12 12"]
+    status: Array
+
+
+def _equilibrated_solve(M: Float[Array, "n n"], r: Float[Array, " n"]) -> Array:
+    row = 1.0 / jnp.max(jnp.abs(M), axis=1)
+    Mr = M * row[:, None]
+    col = 1.0 / jnp.max(jnp.abs(Mr), axis=0)
+    y = jnp.linalg.solve(Mr * col[None, :], r * row)
+    return y * col
+
+
+class FiniteSDRE(eqx.Module):
+    """Sampled finite-time SDRE controller (call as `controller(t, X, plan)`)."""
+
+    dynamics: DynamicsParams
+    X_f: HillState
+    t_f: Scalar
+    dt: Scalar
+    Q: Float[Array, "6 6"]
+    R: Float[Array, "3 3"]
+    sdc: int = eqx.field(static=True, default=1)
+    freeze_steps: int = eqx.field(static=True, default=5)
+
+    def hamiltonian(self, t: ScalarLike, X: HillState) -> Float[Array, "12 12"]:
+        A = sdc_matrix(self.sdc, t, X, self.dynamics)
+        G = HILL_B @ jnp.linalg.solve(self.R, HILL_B.T)
+        return jnp.block([[A, -G], [-self.Q, -A.T]])
+
+    def replan(self, t: ScalarLike, X: HillState, plan: FSDREPlan) -> FSDREPlan:
+        H = self.hamiltonian(t, X)
+        phi = expm(H * (self.t_f - t))
+        lam = _equilibrated_solve(phi[:6, 6:], self.X_f - phi[:6, :6] @ X)
+        bad = ~jnp.all(jnp.isfinite(lam))
+        status = jnp.maximum(plan.status, jnp.where(bad, Status.FAILED, Status.CONVERGED))
+        return FSDREPlan(t=jnp.asarray(t, jnp.float64), X=X, lam=lam, H=H,
+                         status=status.astype(jnp.int32))
+
+    def __call__(self, t: ScalarLike, X: HillState, plan: FSDREPlan) -> tuple[Control,
+                                                                            FSDREPlan]:
+        frozen = self.t_f - t < (self.freeze_steps - 0.5) * self.dt
+        plan = jax.lax.cond(frozen, lambda: plan, lambda: self.replan(t, X, plan))
+        z = expm(plan.H * (t + 0.5 * self.dt - plan.t)) @ jnp.concatenate([plan.X, plan.lam])
+        U = -jnp.linalg.solve(self.R, HILL_B.T @ z[6:])
+        return U, plan
+
+    def initial_plan(self) -> FSDREPlan:
+        return FSDREPlan(t=jnp.zeros(()), X=jnp.zeros(6), lam=jnp.zeros(6),
+                         H=jnp.zeros((12, 12)),
+                         status=jnp.array(Status.CONVERGED, dtype=jnp.int32))
+
+
+def finite_sdre(params: ScenarioParams, sdc: int = 1, freeze_steps: int = 5,
+                q_weight: ScalarLike = 0.0) -> FiniteSDRE:
+    """The chapter-5.2 controller: target X*(t_f), Q = q·I₆ with the thesis' q = 0 by default
+    (hard terminal constraint, minimum effort), R = r·I₃ from the scenario."""
+    _, R = weight_matrices(params)
+    Q = q_weight * jnp.eye(6)
+    return FiniteSDRE(dynamics=params.dynamics, X_f=target_state(params), t_f=params.tf,
+                      dt=params.dt, Q=Q, R=R, sdc=sdc, freeze_steps=freeze_steps)
