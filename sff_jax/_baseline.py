@@ -62,7 +62,7 @@ def solve_sdre(params: ScenarioParams, *, sdc: int = 1, model: str = "truth",
 
 @eqx.filter_jit
 def solve_fsdre(params: ScenarioParams, *, sdc: int = 1, model: str = "truth",
-                freeze_steps: int = 5) -> Solution:
+                freeze_steps: int = 0) -> Solution:
     """Finite-time SDRE with the hard terminal constraint (thesis chapter 5.2), Q = 0,
     R = r·I₃, closed loop on `model`."""
     controller = finite_sdre(params, sdc=sdc, freeze_steps=freeze_steps)

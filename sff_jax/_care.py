@@ -39,7 +39,8 @@ class CareSolution(eqx.Module):
     """Sign-function iterations used."""
     status: Array
     """`Status` code: CONVERGED, MAX_ITERATIONS (sign iteration did not settle) or FAILED
-    (non-finite P or residual above `RESIDUAL_TOL`)."""
+    (non-finite P, residual above `RESIDUAL_TOL`, or A − GP not stable: no stabilising
+    solution, e.g. (A, B) not stabilisable)."""
 
 
 def relative_residual(A, B, Q, R, P) -> Array:
@@ -79,6 +80,14 @@ def _sign_iteration(H, max_iter, tol):
 
     W, k, change = jax.lax.while_loop(cond, body, (H, jnp.array(0), jnp.array(jnp.inf)))
     return W, k, change <= tol
+
+
+def _is_stabilising(A, B, R, P) -> Array:
+    """Whether A − BR⁻¹BᵀP is Hurwitz: by Lyapunov's theorem, iff the solution X of
+    A_cᵀX + XA_c + I = 0 is positive definite (symmetric eigenvalues only: GPU-safe)."""
+    Ac = A - B @ jnp.linalg.solve(R, B.T @ P)
+    X = solve_lyapunov(Ac, jnp.eye(A.shape[0], dtype=A.dtype))
+    return jnp.min(jnp.linalg.eigvalsh(X)) > 0
 
 
 def _kleinman_step(A, B, Q, R, P):
@@ -124,6 +133,7 @@ def _care_jvp(max_iter, tol, refine_steps, primals, tangents):
     return (P, iterations, settled), (dP, *zeros)
 
 
+@functools.partial(jax.jit, static_argnames=("max_iter", "tol", "refine_steps"))
 def solve_care(A: Float[Array, "n n"], B: Float[Array, "n m"], Q: Float[Array, "n n"],
                R: Float[Array, "m m"], *, max_iter: int = 100, tol: float = 1e-14,
                refine_steps: int = 2) -> CareSolution:
@@ -140,8 +150,9 @@ def solve_care(A: Float[Array, "n n"], B: Float[Array, "n m"], Q: Float[Array, "
     P, iterations, settled = _care(A, B, Q, R, max_iter, tol, refine_steps)
     residual = jax.lax.stop_gradient(relative_residual(A, B, Q, R, P))
     finite = jnp.all(jnp.isfinite(P))
+    stabilising = jax.lax.stop_gradient(_is_stabilising(A, B, R, P))
     status = jnp.where(
-        ~finite | ~(residual <= RESIDUAL_TOL), Status.FAILED,
+        ~finite | ~(residual <= RESIDUAL_TOL) | ~stabilising, Status.FAILED,
         jnp.where(settled, Status.CONVERGED, Status.MAX_ITERATIONS)).astype(jnp.int32)
     return CareSolution(P=P, residual=residual, iterations=iterations, status=status)
 

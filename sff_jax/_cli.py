@@ -96,6 +96,67 @@ def _cmd_simulate(args) -> int:
     return 0
 
 
+def _write_controls_csv(path: str, ts, controls) -> None:
+    import numpy as np
+
+    rows = np.column_stack([np.asarray(ts)[:-1], np.asarray(controls)])
+    try:
+        np.savetxt(path, rows, delimiter=",", header="t_s,ux,uy,uz", comments="", fmt="%.17g")
+    except OSError as err:
+        raise UsageError(f"--controls-out {path}: cannot write ({err.strerror})") from None
+
+
+def _cmd_solve(args) -> int:
+    import numpy as np
+
+    from ._solve import METHODS, solve
+    from ._status import Status
+
+    scenario = _scenario_from_args(args)
+    spec = METHODS[args.method]
+    options = {"model": args.model}
+    if args.sdc is not None:
+        if "sdc" not in spec.options:
+            raise UsageError(f"--sdc applies to sdre and fsdre, not {args.method}")
+        options["sdc"] = args.sdc
+    timed = solve(scenario, args.method, **options)
+    sol = timed.solution
+    if args.controls_out:
+        _write_controls_csv(args.controls_out, sol.ts, sol.controls)
+    status = Status(int(sol.status))
+    record = {
+        "method": args.method, "scenario": scenario.name, "model": args.model,
+        "status": status.label, "converged": status == Status.CONVERGED,
+        "status_message": Status.message(status),
+        "iterations": int(sol.iterations),
+        "terminal_error": np.asarray(sol.terminal_error).tolist(),
+        "predicted_terminal_error": np.asarray(sol.predicted_terminal_error).tolist(),
+        "terminal_position_error_km": float(np.linalg.norm(np.asarray(sol.terminal_error)[0::2])),
+        "rho_error_pct": float(sol.rho_error_pct), "effort": float(sol.effort),
+        "delta_v": float(sol.delta_v), "wall_s": timed.wall_s, "compile_s": timed.compile_s,
+        "n_steps": scenario.n_steps, "dt_s": scenario.dt_s,
+        "info": {k: float(v) for k, v in sol.info.items()},
+    }
+    if "sdc" in options:
+        record["sdc"] = options["sdc"]
+    if args.json:
+        print(json.dumps(record, indent=2))
+        return 0
+    print(f"{args.method} ({spec.description}) on scenario {scenario.name!r}, closed loop on "
+          f"model {args.model!r}: {status.label}")
+    print(f"{'state':<12} {'truth error':>15} {'predicted':>15}")
+    for label, a, b in zip(STATE_LABELS, record["terminal_error"],
+                           record["predicted_terminal_error"], strict=True):
+        print(f"{label:<12} {a:>15.6e} {b:>15.6e}")
+    print(f"|terminal position error| = {record['terminal_position_error_km']:.3e} km, "
+          f"%rho_e = {record['rho_error_pct']:.3e} %")
+    print(f"effort = {record['effort']:.6e} km^2/s^3, delta-v = {record['delta_v']:.6e} km/s")
+    for key, value in record["info"].items():
+        print(f"{key} = {value:.6g}")
+    print(f"solve {timed.wall_s:.3f} s (compile {timed.compile_s:.2f} s)")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The `sff-jax` argument parser."""
     parser = _Parser(prog="sff-jax", description="Differentiable satellite formation-flying "
@@ -116,6 +177,24 @@ def build_parser() -> argparse.ArgumentParser:
                    help="dynamics model (default truth: the inertial plant)")
     p.add_argument("--json", action="store_true", help="print one JSON document")
     p.set_defaults(func=_cmd_simulate)
+
+    from ._solve import METHODS
+
+    p = sub.add_parser("solve", help="solve a transfer with one method",
+                       description="Solve a reconfiguration with one method; every reported "
+                       "terminal error is re-simulated on the truth plant.")
+    p.add_argument("--method", required=True, choices=list(METHODS),
+                   help="; ".join(f"{m.name}: {m.description}" for m in METHODS.values()))
+    _add_scenario_args(p)
+    p.add_argument("--model", choices=list(MODELS), default="truth",
+                   help="plant model the closed loop runs on (default truth)")
+    p.add_argument("--sdc", type=int, choices=(1, 2), default=None,
+                   help="SDC factorisation for sdre/fsdre: 1 (eccentric, default) or 2 "
+                   "(circular)")
+    p.add_argument("--controls-out", metavar="FILE.csv",
+                   help="write the control history (t_s,ux,uy,uz; km/s^2, Hill frame)")
+    p.add_argument("--json", action="store_true", help="print one JSON document")
+    p.set_defaults(func=_cmd_solve)
     return parser
 
 

@@ -5,16 +5,20 @@ At every step t_k the SDC system is frozen at X_k and the two-point boundary-val
 Hamiltonian H = [[A, −BR⁻¹Bᵀ], [−Q, −Aᵀ]] (erratum 5: −Q) and Φ = expm(H(t_f − t_k)):
 λ_k = Φ₁₂⁻¹(X_f − Φ₁₁X_k) (eq. LAMBDA_TO_CALC), U = −R⁻¹Bᵀλ (eq. Optimal_control).
 
-Ill-conditioning near t_f: Φ₁₂ ~ the controllability Gramian of the remaining horizon, whose
-condition number grows like 1/(t_f − t)⁴ (and whose inverse turns any residual error into a
-control ~ 1/(t_f − t)²). Two measures keep the last steps bounded:
-1. Φ₁₂λ = r is solved after row and column equilibration (positions vs velocities differ by
-   orders of magnitude), which keeps the solve accurate whatever the horizon.
-2. In the last `freeze_steps` steps the plan is no longer re-solved: the control follows the
-   last plan (X_j, λ_j, A_j), λ(t) from expm(H_j(t − t_j))[X_j; λ_j]. That plan already meets the
-   terminal constraint, so nothing is divided by a vanishing Gramian.
-Each step holds the plan's control at the middle of the step, t_k + Δt/2 (second-order
-accurate ZOH sampling of the continuous plan), rather than at t_k.
+Conditioning of Φ₁₂ (measured on thesis-fsdre-e015). In km and km/s units the
+rows of Φ₁₂ differ by orders of magnitude: its condition number is 2e6 at t_f − t = 2000 s and
+18 at 1 s, and it tends to 12/(t_f − t)² as the horizon vanishes, while the entries themselves
+vanish like (t_f − t)/r. Handled by:
+1. solving Φ₁₂λ = r after row and column equilibration (`_equilibrated_solve`): the scaled
+   matrix has a condition number of 10–25 over the whole transfer, whatever the horizon;
+2. holding on each step the plan's control at the middle of the step, t_k + Δt/2 (a
+   second-order sampling of the continuous plan) instead of at t_k, so the re-planned
+   trajectory has no first-order ZOH defect left for the last, short-horizon plans to correct;
+3. optionally (`freeze_steps`) following the last plan open loop over the final steps,
+   λ(t) from expm(H_j(t − t_j))[X_j; λ_j], so nothing is divided by a vanishing Gramian.
+With 1 and 2, re-planning up to the last step is bounded (the last controls stay within a few
+per cent of the transfer's) and the most accurate (6.8e-8 km vs 3.9e-7 km with 5 frozen
+steps), so `freeze_steps` defaults to 0.
 """
 
 import equinox as eqx
@@ -59,7 +63,7 @@ class FiniteSDRE(eqx.Module):
     Q: Float[Array, "6 6"]
     R: Float[Array, "3 3"]
     sdc: int = eqx.field(static=True, default=1)
-    freeze_steps: int = eqx.field(static=True, default=5)
+    freeze_steps: int = eqx.field(static=True, default=0)
 
     def hamiltonian(self, t: ScalarLike, X: HillState) -> Float[Array, "12 12"]:
         A = sdc_matrix(self.sdc, t, X, self.dynamics)
@@ -77,8 +81,11 @@ class FiniteSDRE(eqx.Module):
 
     def __call__(self, t: ScalarLike, X: HillState, plan: FSDREPlan) -> tuple[Control,
                                                                             FSDREPlan]:
-        frozen = self.t_f - t < (self.freeze_steps - 0.5) * self.dt
-        plan = jax.lax.cond(frozen, lambda: plan, lambda: self.replan(t, X, plan))
+        if self.freeze_steps > 0:
+            frozen = self.t_f - t < (self.freeze_steps - 0.5) * self.dt
+            plan = jax.lax.cond(frozen, lambda: plan, lambda: self.replan(t, X, plan))
+        else:
+            plan = self.replan(t, X, plan)
         z = expm(plan.H * (t + 0.5 * self.dt - plan.t)) @ jnp.concatenate([plan.X, plan.lam])
         U = -jnp.linalg.solve(self.R, HILL_B.T @ z[6:])
         return U, plan
@@ -89,7 +96,7 @@ class FiniteSDRE(eqx.Module):
                          status=jnp.array(Status.CONVERGED, dtype=jnp.int32))
 
 
-def finite_sdre(params: ScenarioParams, sdc: int = 1, freeze_steps: int = 5,
+def finite_sdre(params: ScenarioParams, sdc: int = 1, freeze_steps: int = 0,
                 q_weight: ScalarLike = 0.0) -> FiniteSDRE:
     """The chapter-5.2 controller: target X*(t_f), Q = q·I₆ with the thesis' q = 0 by default
     (hard terminal constraint, minimum effort), R = r·I₃ from the scenario."""

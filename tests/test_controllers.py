@@ -1,0 +1,215 @@
+"""LQR, SDC factorisations, infinite- and finite-time SDRE: exact solutions, identities, the
+thesis' qualitative claims on our own numbers, and batches equal single solves."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+import scipy.linalg as sla
+
+import sff_jax as sj
+
+MU = sj.MU_EARTH_KM3_S2
+
+
+def _pos(v):
+    return float(np.linalg.norm(np.asarray(v)[0::2]))
+
+
+# --- LQR -----------------------------------------------------------------------------------
+
+def test_lqr_gain_equals_scipy():
+    p = sj.get_scenario("thesis-lqr-circ").params()
+    tracker, care = sj.lqr_tracker(p)
+    A = np.asarray(sj.hcw_matrix(p.dynamics.mean_motion))
+    B = np.asarray(sj.HILL_B)
+    R = 1e9 * np.eye(3)
+    P = sla.solve_continuous_are(A, B, np.eye(6), R)
+    K_scipy = np.linalg.solve(R, B.T @ P)
+    # SciPy's P carries a relative error ~cond·residual ≈ 1e-8 here: K agrees to that...
+    K = np.asarray(tracker.K)
+    assert np.linalg.norm(K - K_scipy) <= 1e-7 * np.linalg.norm(K_scipy)
+    # ...and to round-off with SciPy's P after Newton–Kleinman steps (SciPy Lyapunov solves).
+    for _ in range(3):
+        Ac = A - B @ np.linalg.solve(R, B.T @ P)
+        Kp = np.linalg.solve(R, B.T @ P)
+        P = sla.solve_continuous_lyapunov(Ac.T, -(np.eye(6) + Kp.T @ R @ Kp))
+    assert np.linalg.norm(K - np.linalg.solve(R, B.T @ P)) <= 1e-11 * np.linalg.norm(K)
+    assert int(care.status) == sj.Status.CONVERGED
+
+
+def test_lqr_closed_loop_on_hcw_equals_exact_sampled_linear_system():
+    """On the HCW plant with X_d an HCW solution, the tracking error obeys the exact ZOH
+    recursion e_{k+1} = (Φ − ΓK)e_k, Φ = e^{AΔt}, Γ = ∫₀^Δt e^{As}ds B."""
+    scenario = sj.get_scenario("thesis-lqr-circ").replace(tf_s=600.0)
+    p = scenario.params()
+    sol = sj.solve_lqr(p, model="hcw")
+    tracker, _ = sj.lqr_tracker(p)
+    A = np.asarray(sj.hcw_matrix(p.dynamics.mean_motion))
+    M = np.zeros((9, 9))
+    M[:6, :6], M[:6, 6:] = A, np.asarray(sj.HILL_B)
+    E = sla.expm(M * 1.0)
+    phi, gamma = E[:6, :6], E[:6, 6:]
+    K = np.asarray(tracker.K)
+    x_d = np.asarray(jax.vmap(tracker.target.state)(sol.ts))
+    e = [np.asarray(sol.states[0]) - x_d[0]]
+    for _ in range(scenario.n_steps):
+        e.append((phi - gamma @ K) @ e[-1])
+    np.testing.assert_allclose(np.asarray(sol.states) - x_d, np.array(e), atol=1e-10)
+
+
+def test_lqr_eccentric_chief_is_worse_than_circular():
+    """Thesis label STATE_ERROR_LQR: the HCW design degrades on an eccentric chief."""
+    circ = sj.solve_lqr(sj.get_scenario("thesis-lqr-circ").params())
+    ecc = sj.solve_lqr(sj.get_scenario("thesis-lqr-ecc").params())
+    assert _pos(ecc.terminal_error) > 10 * _pos(circ.terminal_error)
+    assert int(circ.status) == int(ecc.status) == sj.Status.CONVERGED
+
+
+# --- SDC -----------------------------------------------------------------------------------
+
+def _random_states(seed, scale_km, count=20):
+    rng = np.random.default_rng(seed)
+    scale = np.array([scale_km, scale_km * 1e-3] * 3)
+    return rng.standard_normal((count, 6)) * scale
+
+
+@pytest.mark.parametrize("scale_km", [0.01, 1.0, 100.0, 1000.0])
+def test_sdc_method1_reproduces_the_nonlinear_model(scale_km):
+    params = sj.get_scenario("thesis-sdre-inf").params().dynamics
+    _check_factorisation(sj.sdc_method1, params, _random_states(1, scale_km), 37.0)
+
+
+def _check_factorisation(sdc, params, states, t_step):
+    ts = t_step * jnp.arange(len(states))
+    f = jax.vmap(lambda t, X: sj.kepler(t, X, jnp.zeros(3), params))(ts, states)
+    AX = jax.vmap(lambda t, X: sdc(t, X, params) @ X)(ts, states)
+    for a, b in zip(np.asarray(AX), np.asarray(f), strict=True):
+        np.testing.assert_allclose(a, b, rtol=1e-12, atol=1e-15 * np.abs(b).max())
+
+
+@pytest.mark.parametrize("scale_km", [0.01, 1.0, 100.0, 1000.0])
+def test_sdc_method2_reproduces_the_nonlinear_model_on_circular_chiefs(scale_km):
+    params = sj.get_scenario("thesis-fsdre-e0").params().dynamics
+    _check_factorisation(sj.sdc_method2, params, _random_states(2, scale_km), 41.0)
+
+
+def test_sdc_method2_is_guarded_at_x_zero():
+    params = sj.get_scenario("thesis-fsdre-e0").params().dynamics
+    A = sj.sdc_method2(0.0, jnp.array([0.0, 1e-3, 5.0, 0.0, 1.0, 0.0]), params)
+    assert np.all(np.isfinite(A))
+
+
+def test_psi_is_smooth_through_zero_and_matches_its_series():
+    xi = np.linspace(-1e-3, 1e-3, 2001)
+    # ψ = Σ_{k≥1} c_k ξ^{k−1}/1.5 with (1 − ξ)^{-3/2} = Σ c_k ξ^k, c_k = c_{k−1}(k + ½)/k.
+    series = (1 + 1.25 * xi + 35 / 24 * xi**2 + 105 / 64 * xi**3 + 693 / 384 * xi**4
+              + 3003 / 1536 * xi**5)
+    np.testing.assert_allclose(jax.vmap(sj.psi)(xi), series, rtol=2e-15, atol=0)
+    # Closed form far from zero.
+    big = np.array([-3.0, -0.5, 0.3, 0.9])
+    np.testing.assert_allclose(jax.vmap(sj.psi)(big), ((1 - big) ** -1.5 - 1) / (1.5 * big),
+                               rtol=1e-14)
+    # First and second derivatives continuous through ξ = 0.
+    d1 = jax.vmap(jax.grad(sj.psi))(jnp.array([-1e-12, 0.0, 1e-12]))
+    d2 = jax.vmap(jax.grad(jax.grad(sj.psi)))(jnp.array([-1e-12, 0.0, 1e-12]))
+    np.testing.assert_allclose(d1, 1.25, rtol=1e-10)
+    np.testing.assert_allclose(d2, 35 / 12, rtol=1e-10)
+
+
+# --- SDRE ----------------------------------------------------------------------------------
+
+def test_sdre_method1_beats_method2_and_lqr_on_an_eccentric_chief():
+    """Thesis label STATE_ERROR_SDC (e = 0.15, ρ 5 → 25 km)."""
+    p = sj.get_scenario("thesis-sdre-inf").params()
+    one, two = sj.solve_sdre(p, sdc=1), sj.solve_sdre(p, sdc=2)
+    assert _pos(one.terminal_error) * 10 < _pos(two.terminal_error)
+    assert float(one.info["care_max_residual"]) <= 1e-10
+    assert int(one.status) == sj.Status.CONVERGED
+
+
+def test_sdre_settling_time_grows_with_r_in_one_vmapped_call():
+    """Thesis label COMP_R: R = 1e8 … 1e11, one batched solve."""
+    base = sj.get_scenario("thesis-sdre-inf")
+    rs = [1e8, 1e9, 1e10, 1e11]
+    batch = jax.tree.map(lambda *v: jnp.stack(v), *[base.replace(r_weight=r).params()
+                                                    for r in rs])
+    sols = jax.vmap(lambda q: sj.solve_sdre(q, model="kepler"))(batch)
+    settle = np.asarray(sols.info["settling_time_s"])
+    assert np.all(np.isfinite(settle))
+    assert np.all(np.diff(settle) > 0)
+    assert np.all(np.diff(np.asarray(sols.delta_v)) < 0)  # and the effort falls
+    single = sj.solve_sdre(base.replace(r_weight=1e10).params(), model="kepler")
+    assert float(single.info["settling_time_s"]) == settle[2]
+
+
+def test_settling_time_definition():
+    target = sj.tracking_target(sj.get_scenario("thesis-sdre-inf").params())
+    ts = jnp.arange(5.0)
+    states = jax.vmap(target.state)(ts) + jnp.array([[3.0], [0.5], [2.0], [0.1], [0.0]]) * \
+        jnp.array([1.0, 0, 0, 0, 0, 0])
+    assert float(sj.settling_time(ts, states, target, 1.0)) == 3.0
+    assert float(sj.settling_time(ts, states, target, 0.01)) == 4.0
+    assert float(sj.settling_time(ts, states + 5.0, target, 0.01)) == np.inf
+
+
+# --- finite-time SDRE ----------------------------------------------------------------------
+
+@pytest.mark.parametrize("name", ["thesis-fsdre-e0", "thesis-fsdre-e005", "thesis-fsdre-e015"])
+def test_finite_sdre_method1_meets_the_terminal_constraint(name):
+    sol = sj.solve_fsdre(sj.get_scenario(name).params(), sdc=1)
+    assert abs(float(sol.rho_error_pct)) < 1.0  # the thesis' criterion
+    assert _pos(sol.terminal_error) < 1e-5      # and far better than it
+    assert int(sol.status) == sj.Status.CONVERGED
+    u = np.linalg.norm(np.asarray(sol.controls), axis=1)
+    assert u[-10:].max() <= 1.5 * u[:-10].max()  # the last steps do not blow up
+
+
+def test_finite_sdre_method1_beats_method2_widely_on_e015():
+    p = sj.get_scenario("thesis-fsdre-e015").params()
+    one, two = sj.solve_fsdre(p, sdc=1), sj.solve_fsdre(p, sdc=2)
+    assert 100 * _pos(one.terminal_error) < _pos(two.terminal_error)
+
+
+def test_finite_sdre_last_steps_bounded_under_model_mismatch():
+    """Designed on a circular chief, flown on the e = 0.5 plant with J2 (thesis-lqrnn): the
+    plans must keep correcting to the end without the control blowing up."""
+    sol = sj.solve_fsdre(sj.get_scenario("thesis-lqrnn").params())
+    u = np.linalg.norm(np.asarray(sol.controls), axis=1)
+    assert u[-10:].max() <= 1.5 * u[:-10].max()
+    assert _pos(sol.terminal_error) < 1e-4
+
+
+def test_equilibrated_phi12_is_well_conditioned_at_every_horizon():
+    from sff_jax._fsdre import _equilibrated_solve  # noqa: F401  (the solve used)
+
+    p = sj.get_scenario("thesis-fsdre-e015").params()
+    controller = sj.finite_sdre(p)
+    H = controller.hamiltonian(0.0, sj.initial_state(p))
+    for horizon in (2000.0, 100.0, 10.0, 1.0):
+        M = np.asarray(jax.scipy.linalg.expm(H * horizon))[:6, 6:]
+        Mr = M / np.abs(M).max(axis=1)[:, None]
+        scaled = Mr / np.abs(Mr).max(axis=0)[None, :]
+        assert np.linalg.cond(scaled) < 100
+    assert np.linalg.cond(np.asarray(jax.scipy.linalg.expm(H * 2000.0))[:6, 6:]) > 1e5
+
+
+# --- batches -------------------------------------------------------------------------------
+
+@pytest.mark.parametrize("method", ["lqr", "sdre", "fsdre"])
+def test_batch_of_scenarios_equals_single_solves(method):
+    base = sj.get_scenario("thesis-mpsp-ecc").replace(tf_s=300.0)
+    cases = [(0.0, 5.0, 60.0), (0.1, 20.0, 120.0), (0.2, 50.0, 300.0)]  # e, ρ_f, θ_f
+    scenarios = [base.replace(chief=sj.ChiefElements(10000.0, e, 0.0, 0.0, 0.0, 10.0),
+                              final=sj.RelativeOrbit(rho, theta, 0.0, 0.0, 1.5, 0.0))
+                 for e, rho, theta in cases]
+    fn = {"lqr": sj.solve_lqr, "sdre": sj.solve_sdre, "fsdre": sj.solve_fsdre}[method]
+    params = [s.params() for s in scenarios]
+    batch = jax.tree.map(lambda *v: jnp.stack(v), *params)
+    sols = jax.vmap(lambda q: fn(q, model="kepler"))(batch)
+    for k, q in enumerate(params):
+        single = fn(q, model="kepler")
+        np.testing.assert_allclose(sols.controls[k], single.controls, rtol=1e-10, atol=1e-16)
+        np.testing.assert_allclose(sols.terminal_error[k], single.terminal_error, rtol=1e-8,
+                                   atol=1e-12)
+        assert int(sols.status[k]) == int(single.status)
