@@ -103,3 +103,36 @@ def test_module_entry_point_runs_without_traceback(tmp_path):
     help_ = subprocess.run([sys.executable, "-m", "sff_jax", "simulate", "--help"],
                            capture_output=True, text=True, timeout=120)
     assert help_.returncode == 0 and "--scenario-file" in help_.stdout
+
+
+def test_solve_json_and_controls_csv_resimulate_to_the_reported_error(tmp_path, capsys):
+    csv = tmp_path / "u.csv"
+    status, out, _ = _run(capsys, "solve", "--method", "fsdre", "--scenario", "thesis-fsdre-e005",
+                          "--controls-out", str(csv), "--json")
+    assert status == 0
+    doc = json.loads(out)
+    for key in ("method", "scenario", "status", "converged", "iterations", "terminal_error",
+                "predicted_terminal_error", "rho_error_pct", "effort", "delta_v", "wall_s"):
+        assert key in doc
+    assert doc["method"] == "fsdre" and doc["status"] == "converged" and doc["converged"]
+    lines = csv.read_text().splitlines()
+    assert lines[0] == "t_s,ux,uy,uz" and len(lines) == 2001
+    data = np.loadtxt(csv, delimiter=",", skiprows=1)
+    np.testing.assert_allclose(data[:, 0], np.arange(2000.0))
+    # Anyone can re-simulate the file: it reproduces the reported truth-plant error.
+    scenario = sj.get_scenario("thesis-fsdre-e005")
+    p = scenario.params()
+    traj = sj.simulate(sj.MODELS["truth"], p.plant, sj.initial_state(p), data[:, 1:], 1.0)
+    np.testing.assert_allclose(np.asarray(traj.states[-1] - sj.target_state(p)),
+                               doc["terminal_error"], atol=1e-12)
+    effort = float(np.sum(data[:, 1:] ** 2))
+    assert doc["effort"] == pytest.approx(effort, rel=1e-12)
+
+
+def test_solve_table_and_option_errors(capsys):
+    status, out, _ = _run(capsys, "solve", "--method", "lqr", "--scenario", "thesis-lqr-circ")
+    assert status == 0 and "terminal position error" in out and "converged" in out
+    status, _, err = _run(capsys, "solve", "--method", "lqr", "--sdc", "2")
+    assert status == 2 and "--sdc applies to" in err
+    status, _, err = _run(capsys, "solve", "--method", "nope")
+    assert status == 2 and "invalid choice" in err
