@@ -1,0 +1,89 @@
+"""Model Predictive Static Programming (thesis chapter 6) on any model and discrete map.
+
+Per iteration: roll the discrete map F out under the current controls (one scan), take the
+per-step Jacobians ∂F/∂X, ∂F/∂U of every step at once (`jax.jacfwd`, vmapped over time), run
+the backward recursion W_k = W_{k+1}∂F_k/∂X_k, B_k = W_{k+1}∂F_k/∂U_k from W_N = ∂h/∂X_N (thesis
+eq. b_coeff) in one scan, and apply the closed-form update. The output map h is the model's
+map to the Hill state (identity for the Hill models; ECI → osculating Hill for the truth).
+"""
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+
+from ._discrete import DiscreteMap
+from ._lqr import lqr_tracker
+from ._models import MODELS
+from ._params import ScenarioParams
+from ._relative_orbit import initial_state, target_state
+from ._solution import Solution, score
+from ._static_programming import IterationOptions, iterate
+
+GUESSES = ("lqr", "zero")
+DEFAULT_OPTIONS = IterationOptions()
+
+
+def lqr_guess(fmap: DiscreteMap, params: ScenarioParams) -> jax.Array:
+    """The chapter-6 guess: the LQR tracker flown closed loop through the discrete map."""
+    tracker, _ = lqr_tracker(params)
+    dyn = params.dynamics
+    model = fmap.model
+    x0 = model.initial_state(initial_state(params), dyn)
+
+    def step(x, k):
+        t = k * params.dt
+        u = tracker(t, model.to_hill(x, dyn), None)[0]
+        return fmap(t, x, u, dyn, params.dt), u
+
+    _, us = jax.lax.scan(step, x0, jnp.arange(params.n_steps, dtype=jnp.float64))
+    return us
+
+
+def mpsp_sensitivities(fmap: DiscreteMap, params: ScenarioParams, U, states):
+    """B_k = ∂Y_N/∂U_k (N, 6, 3) by the backward recursion of eq. b_coeff."""
+    dyn, dt = params.dynamics, params.dt
+    ts = dt * jnp.arange(U.shape[0], dtype=jnp.float64)
+    jac = jax.vmap(jax.jacfwd(fmap, argnums=(1, 2)), in_axes=(0, 0, 0, None, None))
+    A, Bu = jac(ts, states[:-1], U, dyn, dt)
+    W_N = jax.jacfwd(fmap.model.to_hill)(states[-1], dyn)
+
+    def back(W, AB):
+        A_k, Bu_k = AB
+        return W @ A_k, W @ Bu_k
+
+    _, B = jax.lax.scan(back, W_N, (A, Bu), reverse=True)
+    return B
+
+
+@eqx.filter_jit
+def solve_mpsp(params: ScenarioParams, *, model: str = "truth", scheme: str = "rk4",
+               guess: str = "lqr", controls0=None,
+               options: IterationOptions = DEFAULT_OPTIONS) -> Solution:
+    """MPSP solve of the scenario: minimum ½Σ U_kᵀR_kU_k (R_k = Δt·R) with the hard terminal
+    constraint h(X_N) = X*(t_f), on `model` discretised by `scheme` ("euler" or "rk4").
+
+    `guess`: "lqr" (default) or "zero", or pass `controls0` (N, 3). The returned `Solution`
+    has per-iteration `history`; its terminal error is re-simulated on the truth plant.
+    """
+    fmap = DiscreteMap(MODELS[model], scheme)
+    dyn = params.dynamics
+    x0 = fmap.model.initial_state(initial_state(params), dyn)
+    if controls0 is not None:
+        U0 = jnp.asarray(controls0, dtype=jnp.float64)
+    elif guess == "lqr":
+        U0 = lqr_guess(fmap, params)
+    elif guess == "zero":
+        U0 = jnp.zeros((params.n_steps, 3))
+    else:
+        raise ValueError(f"unknown guess {guess!r}: choose one of {', '.join(GUESSES)}")
+
+    def evaluate(U):
+        states = fmap.rollout(x0, U, dyn, params.dt)
+        return states, fmap.model.to_hill(states[-1], dyn)
+
+    result = iterate(U0, evaluate,
+                     lambda U, states: mpsp_sensitivities(fmap, params, U, states),
+                     target_state(params), params.dt * params.r_weight, params.dt, options)
+    hill = jax.vmap(fmap.model.to_hill, in_axes=(0, None))(result.model_states, dyn)
+    return score(f"mpsp-{scheme}", params, result.controls, hill, result.status,
+                 result.iterations, history=result.history)

@@ -1,0 +1,121 @@
+"""What MPSP (ch. 6) and G-MPSP (ch. 7) share: the closed-form update and the iteration driver.
+
+Both linearise the terminal output about the current control history, dY_N ≈ Σ B_k dU_k, and
+take the control history of least weighted norm that meets the linearised constraint
+(thesis eq. MPSP_CNTRL): U_k = R_k⁻¹B_kᵀA_λ⁻¹(dY_N − b_λ), A_λ = −Σ B_kR_k⁻¹B_kᵀ,
+b_λ = Σ B_kU_k⁰. They differ only in how the sensitivities B_k are computed.
+
+At a fixed point, dY_N = 0 and U_k = R_k⁻¹B_kᵀν: exactly the KKT conditions of
+min ½ΣU_kᵀR_kU_k subject to Y_N(U) = Y*, so a converged MPSP solve is a stationary point of the
+same problem an NLP solver sees.
+"""
+
+from collections.abc import Callable
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+
+from ._custom_types import Array, Float
+from ._status import Status
+
+COND_LIMIT = 1e14
+"""Condition number of A_λ beyond which the update is refused (status FAILED)."""
+
+
+class IterationOptions(eqx.Module):
+    """Stopping rules (all must hold): |position part of dY| ≤ `pos_tol_km`, |velocity part|
+    ≤ `vel_tol_km_s`, |%ρ_e| ≤ `rho_tol_pct`, and the last update changed the controls by
+    ≤ `du_tol` relative (max-norm), so the returned history is the converged one."""
+
+    max_iter: int = eqx.field(static=True, default=30)
+    pos_tol_km: float = eqx.field(static=True, default=1e-9)
+    vel_tol_km_s: float = eqx.field(static=True, default=1e-12)
+    rho_tol_pct: float = eqx.field(static=True, default=1e-6)
+    du_tol: float = eqx.field(static=True, default=1e-8)
+
+
+def closed_form_update(B: Float[Array, "N p m"], U: Float[Array, "N m"], dY: Float[Array, " p"],
+                       r_k: Array) -> tuple[Array, Array]:
+    """One MPSP/G-MPSP update (thesis eq. MPSP_CNTRL) with R_k = r_k·I.
+
+    **Returns:** the new controls (N, m) and cond(A_λ).
+    """
+    A_lam = -jnp.einsum("kpm,kqm->pq", B, B) / r_k
+    b_lam = jnp.einsum("kpm,km->p", B, U)
+    nu = jnp.linalg.solve(A_lam, dY - b_lam)
+    return jnp.einsum("kpm,p->km", B, nu) / r_k, jnp.linalg.cond(A_lam)
+
+
+class IterationResult(eqx.Module):
+    controls: Array
+    model_states: Array
+    status: Array
+    iterations: Array
+    history: dict
+
+
+def iterate(U0: Float[Array, "N m"], evaluate: Callable, sensitivities: Callable,
+            target: Float[Array, " p"], r_k: Array, dt: Array,
+            options: IterationOptions) -> IterationResult:
+    """Run the MPSP iteration from the guess `U0`.
+
+    `evaluate(U) -> (model states (N+1, n), Y_N (p,))` simulates the method's model;
+    `sensitivities(U, model_states) -> B (N, p, m)`. History (length `max_iter` + 1, entry 0
+    the guess, NaN past the last iterate): `dY_pos_km`, `dY_vel_km_s`, `rho_error_pct`,
+    `effort` (∫|U|²dt) of each evaluated iterate.
+    """
+    n_hist = options.max_iter + 1
+    nan = jnp.full((n_hist,), jnp.nan)
+
+    def rho_pct(Y):
+        return (jnp.linalg.norm(Y[0::2]) - jnp.linalg.norm(target[0::2])) \
+            / jnp.linalg.norm(target[0::2]) * 100.0
+
+    def record(hist, i, dY, Y, U):
+        return {
+            "dY_pos_km": hist["dY_pos_km"].at[i].set(jnp.linalg.norm(dY[0::2])),
+            "dY_vel_km_s": hist["dY_vel_km_s"].at[i].set(jnp.linalg.norm(dY[1::2])),
+            "rho_error_pct": hist["rho_error_pct"].at[i].set(rho_pct(Y)),
+            "effort": hist["effort"].at[i].set(jnp.sum(U**2) * dt),
+        }
+
+    states0, Y0 = evaluate(U0)
+    hist0 = record({k: nan for k in ("dY_pos_km", "dY_vel_km_s", "rho_error_pct", "effort")},
+                   0, Y0 - target, Y0, U0)
+
+    def converged(dY, Y, du):
+        return ((jnp.linalg.norm(dY[0::2]) <= options.pos_tol_km)
+                & (jnp.linalg.norm(dY[1::2]) <= options.vel_tol_km_s)
+                & (jnp.abs(rho_pct(Y)) <= options.rho_tol_pct)
+                & (du <= options.du_tol))
+
+    def cond(carry):
+        _, _, _, _, i, done, _, _ = carry
+        return (~done) & (i < options.max_iter)
+
+    def body(carry):
+        U, states, Y, du, i, _, status, hist = carry
+        dY = Y - target
+        B = sensitivities(U, states)
+        U_new, cond_num = closed_form_update(B, U, dY, r_k)
+        bad_update = ~(cond_num < COND_LIMIT) | ~jnp.all(jnp.isfinite(U_new))
+        U_new = jnp.where(bad_update, U, U_new)
+        states_new, Y_new = evaluate(U_new)
+        diverged = ~jnp.all(jnp.isfinite(Y_new))
+        du_new = jnp.max(jnp.abs(U_new - U)) / jnp.maximum(jnp.max(jnp.abs(U_new)), 1e-300)
+        i_new = i + 1
+        hist = record(hist, i_new, Y_new - target, Y_new, U_new)
+        done_ok = converged(Y_new - target, Y_new, du_new)
+        status = jnp.where(bad_update, Status.FAILED,
+                           jnp.where(diverged, Status.DIVERGED,
+                                     jnp.where(done_ok, Status.CONVERGED,
+                                               Status.MAX_ITERATIONS))).astype(jnp.int32)
+        done = bad_update | diverged | done_ok
+        return U_new, states_new, Y_new, du_new, i_new, done, status, hist
+
+    init = (U0, states0, Y0, jnp.asarray(jnp.inf), jnp.array(0), jnp.array(False),
+            jnp.array(Status.MAX_ITERATIONS, dtype=jnp.int32), hist0)
+    U, states, _, _, i, _, status, hist = jax.lax.while_loop(cond, body, init)
+    return IterationResult(controls=U, model_states=states, status=status, iterations=i,
+                           history=hist)
