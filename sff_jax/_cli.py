@@ -109,23 +109,43 @@ def _write_controls_csv(path: str, ts, controls) -> None:
 def _cmd_solve(args) -> int:
     import numpy as np
 
-    from ._solve import METHODS, solve
+    from ._solve import METHODS, default_model, history_rows, solve
     from ._status import Status
 
     scenario = _scenario_from_args(args)
     spec = METHODS[args.method]
-    options = {"model": args.model}
-    if args.sdc is not None:
-        if "sdc" not in spec.options:
-            raise UsageError(f"--sdc applies to sdre and fsdre, not {args.method}")
-        options["sdc"] = args.sdc
-    timed = solve(scenario, args.method, **options)
+    model = args.model or default_model(args.method, scenario)
+    options = {"model": model}
+    for flag, key, applies in (("--sdc", "sdc", "sdre and fsdre"),
+                               ("--scheme", "scheme", "mpsp"),
+                               ("--guess", "guess", "mpsp and gmpsp")):
+        value = getattr(args, key)
+        if value is not None:
+            if key not in spec.options:
+                raise UsageError(f"{flag} applies to {applies}, not {args.method}")
+            options[key] = value
+    if args.max_iter is not None:
+        if "options" not in spec.options:
+            raise UsageError(f"--max-iter applies to mpsp and gmpsp, not {args.method}")
+        if args.max_iter < 1:
+            raise UsageError(f"--max-iter {args.max_iter}: must be >= 1")
+    if args.method == "ipopt":
+        try:
+            import casadi  # noqa: F401
+        except ImportError:
+            raise UsageError("--method ipopt needs CasADi: pip install 'sff_jax[peer]'") \
+                from None
+        from ._ipopt import IPOPT_MODELS
+
+        if model not in IPOPT_MODELS:
+            raise UsageError(f"--method ipopt supports --model {', '.join(IPOPT_MODELS)}")
+    timed = solve(scenario, args.method, max_iter=args.max_iter, **options)
     sol = timed.solution
     if args.controls_out:
         _write_controls_csv(args.controls_out, sol.ts, sol.controls)
     status = Status(int(sol.status))
     record = {
-        "method": args.method, "scenario": scenario.name, "model": args.model,
+        "method": args.method, "scenario": scenario.name, "model": model,
         "status": status.label, "converged": status == Status.CONVERGED,
         "status_message": Status.message(status),
         "iterations": int(sol.iterations),
@@ -133,17 +153,26 @@ def _cmd_solve(args) -> int:
         "predicted_terminal_error": np.asarray(sol.predicted_terminal_error).tolist(),
         "terminal_position_error_km": float(np.linalg.norm(np.asarray(sol.terminal_error)[0::2])),
         "rho_error_pct": float(sol.rho_error_pct), "effort": float(sol.effort),
-        "delta_v": float(sol.delta_v), "wall_s": timed.wall_s, "compile_s": timed.compile_s,
+        "delta_v": float(sol.delta_v), "wall_s": timed.wall_s,
+        "compile_s": None if timed.compile_s != timed.compile_s else timed.compile_s,
         "n_steps": scenario.n_steps, "dt_s": scenario.dt_s,
         "info": {k: float(v) for k, v in sol.info.items()},
     }
-    if "sdc" in options:
-        record["sdc"] = options["sdc"]
+    for key in ("sdc", "scheme", "guess"):
+        if key in options:
+            record[key] = options[key]
+    if args.method == "mpsp":
+        record.setdefault("scheme", "rk4")
+    rows = history_rows(sol)
+    if rows:
+        record["history"] = rows
     if args.json:
         print(json.dumps(record, indent=2))
         return 0
-    print(f"{args.method} ({spec.description}) on scenario {scenario.name!r}, closed loop on "
-          f"model {args.model!r}: {status.label}")
+    print(f"{args.method} ({spec.description}) on scenario {scenario.name!r}, model "
+          f"{model!r}: {status.label} after {record['iterations']} iteration(s)")
+    if status != Status.CONVERGED:
+        print(f"  {Status.message(status)}")
     print(f"{'state':<12} {'truth error':>15} {'predicted':>15}")
     for label, a, b in zip(STATE_LABELS, record["terminal_error"],
                            record["predicted_terminal_error"], strict=True):
@@ -153,7 +182,12 @@ def _cmd_solve(args) -> int:
     print(f"effort = {record['effort']:.6e} km^2/s^3, delta-v = {record['delta_v']:.6e} km/s")
     for key, value in record["info"].items():
         print(f"{key} = {value:.6g}")
-    print(f"solve {timed.wall_s:.3f} s (compile {timed.compile_s:.2f} s)")
+    for row in rows:
+        print(f"  iteration {row['iteration']:>2}: |dY| = {row['dY_pos_km']:.3e} km, "
+              f"{row['dY_vel_km_s']:.3e} km/s, %rho_e = {row['rho_error_pct']:.3e}, "
+              f"effort = {row['effort']:.10e}")
+    compile_note = "" if record["compile_s"] is None else f" (compile {timed.compile_s:.2f} s)"
+    print(f"solve {timed.wall_s:.3f} s{compile_note}")
     return 0
 
 
@@ -186,8 +220,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--method", required=True, choices=list(METHODS),
                    help="; ".join(f"{m.name}: {m.description}" for m in METHODS.values()))
     _add_scenario_args(p)
-    p.add_argument("--model", choices=list(MODELS), default="truth",
-                   help="plant model the closed loop runs on (default truth)")
+    p.add_argument("--model", choices=list(MODELS), default=None,
+                   help="model the method optimises on / the closed loop runs on (default: "
+                   "the most accurate one, truth; j2 or kepler for ipopt)")
+    p.add_argument("--scheme", choices=("euler", "rk4"), default=None,
+                   help="MPSP discrete map (default rk4; euler is the thesis')")
+    p.add_argument("--max-iter", type=int, default=None, help="MPSP/G-MPSP iteration limit")
+    p.add_argument("--guess", choices=("lqr", "zero"), default=None,
+                   help="MPSP/G-MPSP initial control history (default lqr)")
     p.add_argument("--sdc", type=int, choices=(1, 2), default=None,
                    help="SDC factorisation for sdre/fsdre: 1 (eccentric, default) or 2 "
                    "(circular)")

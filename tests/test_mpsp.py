@@ -1,0 +1,123 @@
+"""MPSP and G-MPSP against the IPOPT optimum of the same discretised problem and the truth
+plant; J2 transfers; batches; statuses."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import sff_jax as sj
+from sff_jax._gmpsp import solve_gmpsp
+from sff_jax._ipopt import solve_ipopt
+from sff_jax._mpsp import solve_mpsp
+
+
+def _own(name, a, e, rho_f, i=0.0, j2=False):
+    base = sj.get_scenario("thesis-mpsp-ecc")
+    return base.replace(name=name, chief=sj.ChiefElements(a, e, i, 0.0, 0.0, 10.0),
+                        final=sj.RelativeOrbit(rho_f, 60.0, 0.0, 0.0, 1.5, 0.0), j2=j2)
+
+
+SCENARIOS = {
+    "thesis-mpsp-circ": sj.get_scenario("thesis-mpsp-circ"),
+    "thesis-mpsp-ecc": sj.get_scenario("thesis-mpsp-ecc"),
+    "thesis-mpsp-100km": sj.get_scenario("thesis-mpsp-100km"),
+    "own-e030-rho50": _own("own-e030-rho50", 12000.0, 0.3, 50.0),
+    "own-e040-rho80": _own("own-e040-rho80", 15000.0, 0.4, 80.0),
+}
+
+
+def _pos(v):
+    return float(np.linalg.norm(np.asarray(v)[0::2]))
+
+
+@pytest.mark.parametrize("name", list(SCENARIOS))
+def test_mpsp_rk4_equals_ipopt_optimum_and_reaches_target_on_truth(name):
+    scenario = SCENARIOS[name]
+    p = scenario.params()
+    mpsp = solve_mpsp(p, model="kepler", scheme="rk4")
+    ipopt = solve_ipopt(scenario, "kepler")
+    assert ipopt.status == "Solve_Succeeded"
+    assert int(mpsp.status) == sj.Status.CONVERGED
+    assert abs(float(mpsp.effort) - ipopt.effort) <= 1e-6 * ipopt.effort
+    # Optimised on the inertial model itself, the controls hit the target on the truth plant.
+    on_truth = solve_mpsp(p, model="truth", scheme="rk4")
+    assert int(on_truth.status) == sj.Status.CONVERGED
+    assert _pos(on_truth.terminal_error) <= 1e-6
+    assert abs(float(on_truth.effort) - ipopt.effort) <= 1e-6 * ipopt.effort
+
+
+@pytest.mark.parametrize("name", ["thesis-mpsp-ecc", "thesis-mpsp-100km", "own-e040-rho80"])
+def test_gmpsp_equals_mpsp_rk4_and_converges_fast(name):
+    p = SCENARIOS[name].params()
+    mpsp = solve_mpsp(p, model="truth", scheme="rk4")
+    gmpsp = solve_gmpsp(p, model="truth")
+    assert int(gmpsp.status) == sj.Status.CONVERGED
+    assert int(gmpsp.iterations) <= 10
+    assert abs(float(gmpsp.effort) - float(mpsp.effort)) <= 1e-5 * float(mpsp.effort)
+    assert _pos(gmpsp.terminal_error) <= 1e-6
+
+
+def test_mpsp_euler_converges_in_its_own_model_and_reports_the_truth_error():
+    p = SCENARIOS["thesis-mpsp-100km"].params()
+    euler = solve_mpsp(p, model="kepler", scheme="euler")
+    assert int(euler.status) == sj.Status.CONVERGED
+    assert _pos(euler.predicted_terminal_error) <= 1e-9  # its own model: met
+    # The discretisation mismatch shows up on the truth plant (metres), and is reported as
+    # the controls re-simulated there.
+    assert 1e-3 < _pos(euler.terminal_error) < 10.0
+    traj = sj.simulate(sj.MODELS["truth"], p.plant, sj.initial_state(p), euler.controls, p.dt)
+    np.testing.assert_allclose(euler.terminal_error, traj.states[-1] - sj.target_state(p),
+                               atol=1e-12)
+
+
+J2_SCENARIOS = {
+    "thesis-mpsp-j2": sj.get_scenario("thesis-mpsp-j2"),
+    "thesis-gmpsp-j2": sj.get_scenario("thesis-gmpsp-j2"),
+    "own-j2-e030-i45": _own("own-j2-e030-i45", 12000.0, 0.3, 50.0, i=45.0, j2=True),
+}
+
+
+@pytest.mark.parametrize("name", list(J2_SCENARIOS))
+def test_j2_transfers_on_the_inertial_model_reach_the_target(name):
+    p = J2_SCENARIOS[name].params()
+    on_truth = solve_mpsp(p, model="truth")
+    assert int(on_truth.status) == sj.Status.CONVERGED
+    assert _pos(on_truth.terminal_error) <= 1e-6
+    g = solve_gmpsp(p, model="truth")
+    assert int(g.status) == sj.Status.CONVERGED and _pos(g.terminal_error) <= 1e-6
+    # The thesis' way, on the Hill-frame J2 model: converges there, misses on the truth plant
+    # by the model-3 residual (reported, metres).
+    hill = solve_mpsp(p, model="j2")
+    assert int(hill.status) == sj.Status.CONVERGED
+    assert _pos(hill.predicted_terminal_error) <= 1e-9
+    assert _pos(hill.terminal_error) > 1e-5
+
+
+def test_batch_equals_single_solves_and_an_impossible_case_reports_its_status():
+    base = sj.get_scenario("thesis-mpsp-ecc").replace(tf_s=400.0)
+    cases = [(0.0, 5.0, 10.0), (0.2, 40.0, 80.0), (0.3, 10.0, 200.0)]  # e, ρ_f, θ0 (ν0)
+    scenarios = [base.replace(chief=sj.ChiefElements(10000.0, e, 0.0, 0.0, 0.0, nu0),
+                              final=sj.RelativeOrbit(rho, 60.0, 0.0, 0.0, 1.5, 0.0))
+                 for e, rho, nu0 in cases]
+    # A target 10⁷ km away in 400 s: no control history of this problem reaches it.
+    scenarios.append(base.replace(final=sj.RelativeOrbit(1e7, 60.0, 0.0, 0.0, 1.5, 0.0)))
+    params = [s.params() for s in scenarios]
+    batch = jax.tree.map(lambda *v: jnp.stack(v), *params)
+    sols = jax.vmap(lambda q: solve_mpsp(q, model="kepler"))(batch)
+    for k, q in enumerate(params[:-1]):
+        single = solve_mpsp(q, model="kepler")
+        assert int(sols.status[k]) == sj.Status.CONVERGED
+        np.testing.assert_allclose(sols.controls[k], single.controls, rtol=1e-9, atol=1e-15)
+        assert float(sols.effort[k]) == pytest.approx(float(single.effort), rel=1e-12)
+    assert int(sols.status[-1]) != sj.Status.CONVERGED
+
+
+def test_zero_guess_and_history():
+    p = SCENARIOS["thesis-mpsp-circ"].params()
+    sol = solve_mpsp(p, model="kepler", guess="zero")
+    assert int(sol.status) == sj.Status.CONVERGED
+    n = int(sol.iterations)
+    dy = np.asarray(sol.history["dY_pos_km"])
+    assert np.all(np.isfinite(dy[: n + 1])) and np.all(np.isnan(dy[n + 1:]))
+    assert dy[n] <= 1e-9 < dy[0]
