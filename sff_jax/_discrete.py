@@ -17,7 +17,12 @@ SCHEMES = ("euler", "rk4")
 
 
 class DiscreteMap(eqx.Module):
-    """F(t_k, X_k, U_k) for `model` with step `dt` and `scheme` in `SCHEMES`."""
+    """F(t_k, X_k, U_k) for `model` with step `dt` and `scheme` in `SCHEMES`.
+
+    The chief's anomaly does not depend on the state, so `chiefs` evaluates it for every step
+    (and RK4 sub-step) at once, vectorised over time; `step` and `rollout` then use it, and the
+    sequential loops carry no Kepler solve.
+    """
 
     model: Model
     scheme: str = eqx.field(static=True, default="rk4")
@@ -27,26 +32,45 @@ class DiscreteMap(eqx.Module):
             raise ValueError(f"unknown scheme {self.scheme!r}: choose one of "
                              f"{', '.join(SCHEMES)}")
 
-    def __call__(self, t: ScalarLike, x: Array, u: Control, params: DynamicsParams,
-                 dt: ScalarLike) -> Array:
-        f = self.model.vector_field
+    def chiefs(self, n_steps: int, params: DynamicsParams, dt: ScalarLike):
+        """Chief quantities per step: at t_k (Euler), or at (t_k, t_k + Δt/2, t_k + Δt) (RK4);
+        leaves with a leading axis N."""
+        ts = dt * jnp.arange(n_steps, dtype=jnp.float64)
+        at = jax.vmap(self.model.chief, in_axes=(0, None))
         if self.scheme == "euler":
-            return x + dt * f(t, x, u, params)
-        k1 = f(t, x, u, params)
-        k2 = f(t + 0.5 * dt, x + 0.5 * dt * k1, u, params)
-        k3 = f(t + 0.5 * dt, x + 0.5 * dt * k2, u, params)
-        k4 = f(t + dt, x + dt * k3, u, params)
+            return (at(ts, params),)
+        return (at(ts, params), at(ts + 0.5 * dt, params), at(ts + dt, params))
+
+    def step(self, chief, x: Array, u: Control, params: DynamicsParams, dt: ScalarLike) -> Array:
+        """X_{k+1} from X_k, U_k and this step's entry of `chiefs`."""
+        f = self.model.field
+        if self.scheme == "euler":
+            return x + dt * f(chief[0], x, u, params)
+        c0, ch, c1 = chief
+        k1 = f(c0, x, u, params)
+        k2 = f(ch, x + 0.5 * dt * k1, u, params)
+        k3 = f(ch, x + 0.5 * dt * k2, u, params)
+        k4 = f(c1, x + dt * k3, u, params)
         return x + dt / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
 
-    def rollout(self, x0: Array, controls: Float[Array, "N 3"], params: DynamicsParams,
-                dt: ScalarLike) -> Float[Array, "N+1 n"]:
-        """States X_0…X_N of the model under `controls` (one `lax.scan`)."""
+    def __call__(self, t: ScalarLike, x: Array, u: Control, params: DynamicsParams,
+                 dt: ScalarLike) -> Array:
+        """X_{k+1} = F(X_k, U_k) for a step starting at time t (s)."""
+        c = self.model.chief
+        chief = ((c(t, params),) if self.scheme == "euler"
+                 else (c(t, params), c(t + 0.5 * dt, params), c(t + dt, params)))
+        return self.step(chief, x, u, params, dt)
 
-        def step(x, ku):
-            k, u = ku
-            x_next = self(k * dt, x, u, params, dt)
+    def rollout(self, x0: Array, controls: Float[Array, "N 3"], params: DynamicsParams,
+                dt: ScalarLike, chiefs=None) -> Float[Array, "N+1 n"]:
+        """States X_0…X_N of the model under `controls` (one `lax.scan`)."""
+        if chiefs is None:
+            chiefs = self.chiefs(controls.shape[0], params, dt)
+
+        def step(x, cu):
+            chief, u = cu
+            x_next = self.step(chief, x, u, params, dt)
             return x_next, x_next
 
-        ks = jnp.arange(controls.shape[0], dtype=jnp.float64)
-        _, xs = jax.lax.scan(step, x0, (ks, controls))
+        _, xs = jax.lax.scan(step, x0, (chiefs, controls), unroll=8)
         return jnp.concatenate([x0[None], xs])

@@ -44,9 +44,10 @@ def keplerian_chief(t: ScalarLike, params: DynamicsParams) -> tuple[Scalar, Scal
     return r_c, nu_dot, nu_ddot, cos_nu, sin_nu
 
 
-def _kepler_acceleration(t: ScalarLike, X: HillState, params: DynamicsParams) -> Vector3:
-    """Free acceleration of model 2 (thesis EQN_SFF with erratum 2), km/s²."""
-    r_c, nu_dot, nu_ddot, _, _ = keplerian_chief(t, params)
+def _kepler_acceleration(chief, X: HillState, params: DynamicsParams) -> Vector3:
+    """Free acceleration of model 2 (thesis EQN_SFF with erratum 2), km/s², given the chief
+    quantities of `keplerian_chief`."""
+    r_c, nu_dot, nu_ddot, _, _ = chief
     x, xd, y, yd, z, _ = X
     gravity = relative_two_body_acceleration(jnp.stack([r_c, 0.0 * r_c, 0.0 * r_c]),
                                              jnp.stack([x, y, z]), params.mu)
@@ -66,12 +67,19 @@ def kepler(t: ScalarLike, X: HillState, U: Control, params: DynamicsParams) -> H
     evaluated in Encke's cancellation-free form; it is the same expression.
     J2 is ignored here even when `params.j2` is set (that is model 3).
     """
-    return _assemble(X, _kepler_acceleration(t, X, params) + U)
+    return kepler_field(keplerian_chief(t, params), X, U, params)
 
 
-def keplerian_chief_frame(t: ScalarLike, params: DynamicsParams) -> tuple[Vector3, Matrix3]:
-    """ECI position of the Keplerian chief (km) and the rotation ECI → its Hill frame at t (s)."""
-    _, _, _, cos_nu, sin_nu = keplerian_chief(t, params)
+def kepler_field(chief, X: HillState, U: Control, params: DynamicsParams) -> HillState:
+    """Model 2 given the chief quantities `chief = keplerian_chief(t, params)` (lets a solver
+    evaluate the chief's anomaly for all times at once, outside its sequential loops)."""
+    return _assemble(X, _kepler_acceleration(chief, X, params) + U)
+
+
+def keplerian_chief_frame(chief, params: DynamicsParams) -> tuple[Vector3, Matrix3]:
+    """ECI position of the Keplerian chief (km) and the rotation ECI → its Hill frame, from the
+    chief quantities of `keplerian_chief`."""
+    _, _, _, cos_nu, sin_nu = chief
     r_eci, _ = elements_to_rv(params.a, params.e, params.i, params.raan, params.argp,
                               cos_nu, sin_nu, params.mu)
     arg_lat = params.argp + jnp.arctan2(sin_nu, cos_nu)
@@ -86,7 +94,11 @@ def differential_j2_acceleration(t: ScalarLike, X: HillState,
     r_c + Cᵀρ) and rotated by C (ECI → Hill). This replaces the thesis' Σ-matrix series
     (chapter 3.4, eq. J2_MODEL2).
     """
-    r_chief, rot = keplerian_chief_frame(t, params)
+    return _differential_j2(keplerian_chief(t, params), X, params)
+
+
+def _differential_j2(chief, X: HillState, params: DynamicsParams) -> Vector3:
+    r_chief, rot = keplerian_chief_frame(chief, params)
     rho_eci = rot.T @ jnp.stack([X[0], X[2], X[4]])
     acc_c = j2_acceleration(r_chief, params.mu, params.j2, params.r_e)
     acc_d = j2_acceleration(r_chief + rho_eci, params.mu, params.j2, params.r_e)
@@ -100,5 +112,10 @@ def j2(t: ScalarLike, X: HillState, U: Control, params: DynamicsParams) -> HillS
     Hill frame's radius, rate and rotation about the radial axis differ from the Keplerian ones
     (see `truth`, model 4).
     """
-    acc = _kepler_acceleration(t, X, params) + differential_j2_acceleration(t, X, params)
+    return j2_field(keplerian_chief(t, params), X, U, params)
+
+
+def j2_field(chief, X: HillState, U: Control, params: DynamicsParams) -> HillState:
+    """Model 3 given the chief quantities (see `kepler_field`)."""
+    acc = _kepler_acceleration(chief, X, params) + _differential_j2(chief, X, params)
     return _assemble(X, acc + U)

@@ -10,7 +10,7 @@ from typing import ClassVar
 import equinox as eqx
 
 from ._custom_types import Array, Control, HillState, ScalarLike
-from ._hill_models import hcw, j2, kepler
+from ._hill_models import hcw, j2_field, kepler_field, keplerian_chief
 from ._params import DynamicsParams
 from ._truth import truth, truth_initial_state, truth_to_hill
 
@@ -24,6 +24,16 @@ class Model(eqx.Module):
 
     def vector_field(self, t: ScalarLike, x: Array, U: Control, params: DynamicsParams) -> Array:
         """ẋ (model state units per s) at time t (s) under control U (km/s², Hill frame)."""
+        return self.field(self.chief(t, params), x, U, params)
+
+    def chief(self, t: ScalarLike, params: DynamicsParams):
+        """The time-dependent, state-independent part of the vector field at t (the Keplerian
+        chief's radius, rates and anomaly), or None. Solvers evaluate it for all times at once,
+        outside their sequential loops."""
+        return None
+
+    def field(self, chief, x: Array, U: Control, params: DynamicsParams) -> Array:
+        """ẋ given `chief = self.chief(t, params)`."""
         raise NotImplementedError
 
     def initial_state(self, X_hill: HillState, params: DynamicsParams) -> Array:
@@ -40,8 +50,8 @@ class HCW(Model):
     state_dim: ClassVar[int] = 6
     description: ClassVar[str] = "linear HCW, circular chief of radius a"
 
-    def vector_field(self, t, x, U, params):
-        return hcw(t, x, U, params)
+    def field(self, chief, x, U, params):
+        return hcw(0.0, x, U, params)
 
 
 class Kepler(Model):
@@ -49,8 +59,11 @@ class Kepler(Model):
     state_dim: ClassVar[int] = 6
     description: ClassVar[str] = "nonlinear relative motion, Keplerian eccentric chief"
 
-    def vector_field(self, t, x, U, params):
-        return kepler(t, x, U, params)
+    def chief(self, t, params):
+        return keplerian_chief(t, params)
+
+    def field(self, chief, x, U, params):
+        return kepler_field(chief, x, U, params)
 
 
 class DifferentialJ2(Model):
@@ -58,8 +71,11 @@ class DifferentialJ2(Model):
     state_dim: ClassVar[int] = 6
     description: ClassVar[str] = "nonlinear + exact differential J2, Keplerian Hill frame"
 
-    def vector_field(self, t, x, U, params):
-        return j2(t, x, U, params)
+    def chief(self, t, params):
+        return keplerian_chief(t, params)
+
+    def field(self, chief, x, U, params):
+        return j2_field(chief, x, U, params)
 
 
 class InertialTruth(Model):
@@ -67,8 +83,8 @@ class InertialTruth(Model):
     state_dim: ClassVar[int] = 12
     description: ClassVar[str] = "chief and deputy in ECI, two-body ± J2, osculating Hill output"
 
-    def vector_field(self, t, x, U, params):
-        return truth(t, x, U, params)
+    def field(self, chief, x, U, params):
+        return truth(0.0, x, U, params)
 
     def initial_state(self, X_hill, params):
         return truth_initial_state(X_hill, params)

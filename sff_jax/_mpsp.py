@@ -39,17 +39,24 @@ def lqr_guess(fmap: DiscreteMap, params: ScenarioParams) -> jax.Array:
     return us
 
 
-def mpsp_sensitivities(fmap: DiscreteMap, params: ScenarioParams, U, states):
-    """B_k = ∂Y_N/∂U_k (N, 6, 3) by the backward recursion of eq. b_coeff."""
+def _matmul_elementwise(a, b):
+    """(p, n) @ (n, m) as a broadcast product and sum: XLA fuses it into one elementwise loop,
+    several times faster on CPU than a small `dot`, and it stays fused under `vmap`."""
+    return (a[:, :, None] * b[None, :, :]).sum(axis=1)
+
+
+def mpsp_sensitivities(fmap: DiscreteMap, params: ScenarioParams, U, states, chiefs):
+    """B_k = ∂Y_N/∂U_k (N, 6, 3) by the backward recursion of eq. b_coeff:
+    W_N = ∂h/∂X_N, B_k = W_{k+1}∂F_k/∂U_k, W_k = W_{k+1}∂F_k/∂X_k, one reverse scan, with the
+    per-step Jacobians of all steps from one vmapped `jax.jacfwd`."""
     dyn, dt = params.dynamics, params.dt
-    ts = dt * jnp.arange(U.shape[0], dtype=jnp.float64)
-    jac = jax.vmap(jax.jacfwd(fmap, argnums=(1, 2)), in_axes=(0, 0, 0, None, None))
-    A, Bu = jac(ts, states[:-1], U, dyn, dt)
+    jac = jax.vmap(jax.jacfwd(fmap.step, argnums=(1, 2)), in_axes=(0, 0, 0, None, None))
+    A, Bu = jac(chiefs, states[:-1], U, dyn, dt)
     W_N = jax.jacfwd(fmap.model.to_hill)(states[-1], dyn)
 
     def back(W, AB):
         A_k, Bu_k = AB
-        return W @ A_k, W @ Bu_k
+        return _matmul_elementwise(W, A_k), _matmul_elementwise(W, Bu_k)
 
     _, B = jax.lax.scan(back, W_N, (A, Bu), reverse=True)
     return B
@@ -77,12 +84,14 @@ def solve_mpsp(params: ScenarioParams, *, model: str = "truth", scheme: str = "r
     else:
         raise ValueError(f"unknown guess {guess!r}: choose one of {', '.join(GUESSES)}")
 
+    chiefs = fmap.chiefs(params.n_steps, dyn, params.dt)
+
     def evaluate(U):
-        states = fmap.rollout(x0, U, dyn, params.dt)
+        states = fmap.rollout(x0, U, dyn, params.dt, chiefs)
         return states, fmap.model.to_hill(states[-1], dyn)
 
     result = iterate(U0, evaluate,
-                     lambda U, states: mpsp_sensitivities(fmap, params, U, states),
+                     lambda U, states: mpsp_sensitivities(fmap, params, U, states, chiefs),
                      target_state(params), params.dt * params.r_weight, params.dt, options)
     hill = jax.vmap(fmap.model.to_hill, in_axes=(0, None))(result.model_states, dyn)
     return score(f"mpsp-{scheme}", params, result.controls, hill, result.status,
