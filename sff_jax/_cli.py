@@ -191,6 +191,53 @@ def _cmd_solve(args) -> int:
     return 0
 
 
+def _cmd_compare(args) -> int:
+    import numpy as np
+
+    from ._solve import METHODS, default_model, solve
+    from ._status import Status
+
+    scenario = _scenario_from_args(args)
+    methods = [m.strip() for m in args.methods.split(",") if m.strip()]
+    for m in methods:
+        if m not in METHODS:
+            raise UsageError(f"--methods: unknown method {m!r} (choose from "
+                             f"{', '.join(METHODS)})")
+    if "ipopt" in methods:
+        try:
+            import casadi  # noqa: F401
+        except ImportError:
+            raise UsageError("method ipopt needs CasADi: pip install 'sff_jax[peer]'") from None
+    rows = []
+    for m in methods:
+        print(f"solving {scenario.name} with {m} ...", file=sys.stderr, flush=True)
+        timed = solve(scenario, m)
+        sol = timed.solution
+        rows.append({
+            "method": m, "model": default_model(m, scenario),
+            "status": Status(int(sol.status)).label, "iterations": int(sol.iterations),
+            "effort": float(sol.effort), "delta_v": float(sol.delta_v),
+            "terminal_position_error_km": float(np.linalg.norm(
+                np.asarray(sol.terminal_error)[0::2])),
+            "rho_error_pct": float(sol.rho_error_pct), "wall_s": timed.wall_s,
+            "compile_s": None if timed.compile_s != timed.compile_s else timed.compile_s,
+        })
+    ref = rows[0]["effort"]
+    for row in rows:
+        row["effort_rel_to_first"] = (row["effort"] - ref) / ref
+    if args.json:
+        print(json.dumps({"scenario": scenario.name, "results": rows}, indent=2))
+        return 0
+    print(f"scenario {scenario.name!r}: every terminal error re-simulated on the truth plant")
+    print(f"{'method':<7} {'model':<7} {'status':<10} {'it':>3} {'effort [km2/s3]':>17} "
+          f"{'rel. to first':>13} {'dv [km/s]':>10} {'|dr_f| [km]':>11} {'solve [s]':>9}")
+    for r in rows:
+        print(f"{r['method']:<7} {r['model']:<7} {r['status']:<10} {r['iterations']:>3} "
+              f"{r['effort']:>17.10e} {r['effort_rel_to_first']:>13.2e} {r['delta_v']:>10.6f} "
+              f"{r['terminal_position_error_km']:>11.3e} {r['wall_s']:>9.3f}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The `sff-jax` argument parser."""
     parser = _Parser(prog="sff-jax", description="Differentiable satellite formation-flying "
@@ -235,6 +282,16 @@ def build_parser() -> argparse.ArgumentParser:
                    help="write the control history (t_s,ux,uy,uz; km/s^2, Hill frame)")
     p.add_argument("--json", action="store_true", help="print one JSON document")
     p.set_defaults(func=_cmd_solve)
+
+    p = sub.add_parser("compare", help="solve one scenario with several methods, side by side",
+                       description="Solve a scenario with several methods (each on its most "
+                       "accurate model) and print effort, delta-v, truth-plant terminal error "
+                       "and time side by side.")
+    p.add_argument("--methods", default="mpsp,gmpsp",
+                   help="comma-separated methods (default mpsp,gmpsp)")
+    _add_scenario_args(p)
+    p.add_argument("--json", action="store_true", help="print one JSON document")
+    p.set_defaults(func=_cmd_compare)
     return parser
 
 

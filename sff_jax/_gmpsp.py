@@ -36,8 +36,9 @@ def _adjoint_field(model: Model, params):
 
 
 def gmpsp_sensitivities(model: Model, params: ScenarioParams, U, states,
-                        integrator: Integrator):
-    """B_k (N, 6, 3) from the backward adjoint over each ZOH interval."""
+                        integrator: Integrator | None):
+    """B_k (N, 6, 3) from the backward adjoint over each ZOH interval: adaptive with
+    `integrator`, or (None) one eighth-order Dopri8 step per interval."""
     dyn, dt = params.dynamics, params.dt
     field = _adjoint_field(model, dyn)
     W_N = jax.jacfwd(model.to_hill)(states[-1], dyn)
@@ -46,7 +47,13 @@ def gmpsp_sensitivities(model: Model, params: ScenarioParams, U, states,
         k, u, x_next = k_u_x
         t1 = (k + 1) * dt
         y0 = (x_next, W, jnp.zeros((W.shape[0], u.shape[0])))
-        sol = integrator.solve(field, y0, u, t1, t1 - dt, diffrax.SaveAt(t1=True), dt0=-dt)
+        if integrator is None:  # one Dopri8 step per interval: local error ~(ωΔt)⁹, no loop
+            sol = diffrax.diffeqsolve(diffrax.ODETerm(field), diffrax.Dopri8(), t1, t1 - dt,
+                                      dt0=-dt, y0=y0, args=u, saveat=diffrax.SaveAt(t1=True),
+                                      stepsize_controller=diffrax.ConstantStepSize(),
+                                      max_steps=1)
+        else:
+            sol = integrator.solve(field, y0, u, t1, t1 - dt, diffrax.SaveAt(t1=True), dt0=-dt)
         _, W_k, S = jax.tree.map(lambda leaf: leaf[-1], sol.ys)
         return W_k, S
 
@@ -58,12 +65,15 @@ def gmpsp_sensitivities(model: Model, params: ScenarioParams, U, states,
 @eqx.filter_jit
 def solve_gmpsp(params: ScenarioParams, *, model: str = "truth", guess: str = "lqr",
                 controls0=None, options: IterationOptions = DEFAULT_OPTIONS,
-                rtol: float = 1e-12, atol: float = 1e-12) -> Solution:
+                rtol: float = 1e-12, atol: float = 1e-12,
+                adaptive_adjoint: bool = False) -> Solution:
     """G-MPSP solve: same problem and stopping rules as `solve_mpsp`, with the plant integrated
-    by diffrax (adaptive Dopri8, `rtol`/`atol`) instead of a fixed discrete map."""
+    by diffrax (adaptive Dopri8, `rtol`/`atol`) instead of a fixed discrete map. The adjoint
+    takes one Dopri8 step per control interval (`adaptive_adjoint=True`: adaptive, same
+    tolerances); the sensitivities only steer the iteration, the plant stays adaptive."""
     m = MODELS[model]
     dyn = params.dynamics
-    integrator = Integrator(rtol=rtol, atol=atol)
+    integrator = Integrator(rtol=rtol, atol=atol) if adaptive_adjoint else None
     if controls0 is not None:
         U0 = jnp.asarray(controls0, dtype=jnp.float64)
     elif guess == "lqr":

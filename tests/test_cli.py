@@ -136,3 +136,24 @@ def test_solve_table_and_option_errors(capsys):
     assert status == 2 and "--sdc applies to" in err
     status, _, err = _run(capsys, "solve", "--method", "nope")
     assert status == 2 and "invalid choice" in err
+
+
+def test_solve_mpsp_json_has_history_and_compare_table(capsys):
+    status, out, _ = _run(capsys, "solve", "--method", "mpsp", "--scenario", "thesis-mpsp-circ",
+                          "--model", "kepler", "--scheme", "euler", "--json")
+    assert status == 0
+    doc = json.loads(out)
+    assert doc["scheme"] == "euler" and doc["converged"]
+    hist = doc["history"]
+    assert len(hist) == doc["iterations"] + 1 and hist[0]["iteration"] == 0
+    assert hist[-1]["dY_pos_km"] <= 1e-9 < hist[0]["dY_pos_km"]
+    status, out, _ = _run(capsys, "compare", "--scenario", "thesis-mpsp-circ", "--methods",
+                          "mpsp,ipopt", "--json")
+    assert status == 0
+    rows = json.loads(out)["results"]
+    assert [r["method"] for r in rows] == ["mpsp", "ipopt"]
+    assert abs(rows[1]["effort_rel_to_first"]) <= 1e-6
+    status, _, err = _run(capsys, "compare", "--methods", "mpsp,bogus")
+    assert status == 2 and "unknown method 'bogus'" in err
+    status, _, err = _run(capsys, "solve", "--method", "lqr", "--scheme", "rk4")
+    assert status == 2 and "--scheme applies to mpsp" in err
