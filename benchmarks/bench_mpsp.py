@@ -49,7 +49,7 @@ def _median_time(fn, arg, repeats):
     return statistics.median(runs), min(runs), max(runs)
 
 
-def bench(method, model, params, batch, repeats, k1=2, k2=6):
+def bench(method, model, params, batch, repeats, k1=2, k2=12):
     vm = (lambda f: f) if batch == 1 else jax.vmap
     timings = {}
     for k in (k1, k2):
