@@ -17,7 +17,7 @@ import jax.numpy as jnp
 
 from ._discrete import DiscreteMap
 from ._models import MODELS, Model
-from ._mpsp import DEFAULT_OPTIONS, GUESSES, lqr_guess
+from ._mpsp import DEFAULT_OPTIONS, initial_guess
 from ._params import ScenarioParams
 from ._relative_orbit import initial_state, target_state
 from ._simulate import Integrator, simulate
@@ -74,14 +74,7 @@ def solve_gmpsp(params: ScenarioParams, *, model: str = "truth", guess: str = "l
     m = MODELS[model]
     dyn = params.dynamics
     integrator = Integrator(rtol=rtol, atol=atol) if adaptive_adjoint else None
-    if controls0 is not None:
-        U0 = jnp.asarray(controls0, dtype=jnp.float64)
-    elif guess == "lqr":
-        U0 = lqr_guess(DiscreteMap(m, "rk4"), params)
-    elif guess == "zero":
-        U0 = jnp.zeros((params.n_steps, 3))
-    else:
-        raise ValueError(f"unknown guess {guess!r}: choose one of {', '.join(GUESSES)}")
+    U0 = initial_guess(DiscreteMap(m, "rk4"), params, guess, controls0)
     x0_hill = initial_state(params)
 
     def evaluate(U):

@@ -39,6 +39,17 @@ def lqr_guess(fmap: DiscreteMap, params: ScenarioParams) -> jax.Array:
     return us
 
 
+def initial_guess(fmap: DiscreteMap, params: ScenarioParams, guess: str, controls0=None):
+    """The starting control history (N, 3): `controls0` if given, else the LQR guess or zero."""
+    if controls0 is not None:
+        return jnp.asarray(controls0, dtype=jnp.float64)
+    if guess == "lqr":
+        return lqr_guess(fmap, params)
+    if guess == "zero":
+        return jnp.zeros((params.n_steps, 3))
+    raise ValueError(f"unknown guess {guess!r}: choose one of {', '.join(GUESSES)}")
+
+
 def _matmul_elementwise(a, b):
     """(p, n) @ (n, m) as a broadcast product and sum: XLA fuses it into one elementwise loop,
     several times faster on CPU than a small `dot`, and it stays fused under `vmap`."""
@@ -75,14 +86,7 @@ def solve_mpsp(params: ScenarioParams, *, model: str = "truth", scheme: str = "r
     fmap = DiscreteMap(MODELS[model], scheme)
     dyn = params.dynamics
     x0 = fmap.model.initial_state(initial_state(params), dyn)
-    if controls0 is not None:
-        U0 = jnp.asarray(controls0, dtype=jnp.float64)
-    elif guess == "lqr":
-        U0 = lqr_guess(fmap, params)
-    elif guess == "zero":
-        U0 = jnp.zeros((params.n_steps, 3))
-    else:
-        raise ValueError(f"unknown guess {guess!r}: choose one of {', '.join(GUESSES)}")
+    U0 = initial_guess(fmap, params, guess, controls0)
 
     chiefs = fmap.chiefs(params.n_steps, dyn, params.dt)
 
