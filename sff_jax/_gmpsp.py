@@ -7,7 +7,8 @@ W(t_f) = ∂h/∂X together with S(t) = ∫_t^{t_{k+1}} W ∂f/∂U ds, so that
 B_k = ∫_{t_k}^{t_{k+1}} W(t) ∂f/∂U dt is the quadrature matched to the ZOH control on
 [t_k, t_{k+1}) (thesis eqs. for B_c and A_λ, b_λ in the ZOH parameterisation). The state is
 integrated backward with the adjoint, re-anchored at the stored forward state X_{k+1} on every
-interval. The closed-form update is MPSP's.
+interval; by default each interval is one eighth-order Dopri8 step (local error ~(ωΔt)⁹), or
+adaptive with `adaptive_adjoint=True`. The closed-form update is MPSP's.
 """
 
 import diffrax
