@@ -9,11 +9,11 @@ versions are printed. Not a test: no thresholds.
 
 import argparse
 import os
-import statistics
 import time
 
 import jax
 import jax.numpy as jnp
+from _timing import time_call
 
 import sff_jax as sj
 
@@ -22,15 +22,11 @@ CASES = [("lqr", "thesis-lqr-ecc", {}), ("sdre", "thesis-sdre-inf", {"sdc": 1}),
 
 
 def _timed(fn, *args, repeats):
+    """Compile by AOT lowering (so compile time excludes the first run), then time repeats."""
     t0 = time.perf_counter()
     compiled = fn.lower(*args).compile()
     compile_s = time.perf_counter() - t0
-    runs = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        jax.block_until_ready(compiled(*args))
-        runs.append(time.perf_counter() - t0)
-    return compile_s, statistics.median(runs), min(runs), max(runs)
+    return (compile_s, *time_call(compiled, *args, repeats=repeats, compile_first=False)[1:])
 
 
 def main():

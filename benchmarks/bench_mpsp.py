@@ -17,6 +17,7 @@ import time
 
 import jax
 import jax.numpy as jnp
+from _timing import time_call
 
 import sff_jax as sj
 from sff_jax._gmpsp import solve_gmpsp
@@ -41,12 +42,7 @@ def _solver(method, model, options):
 
 
 def _median_time(fn, arg, repeats):
-    runs = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        jax.block_until_ready(fn(arg))
-        runs.append(time.perf_counter() - t0)
-    return statistics.median(runs), min(runs), max(runs)
+    return time_call(fn, arg, repeats=repeats, compile_first=False)[1:]
 
 
 def bench(method, model, params, batch, repeats, k1=2, k2=12):

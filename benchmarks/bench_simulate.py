@@ -8,25 +8,12 @@ dtype and versions are printed. Not a test: no thresholds.
 
 import argparse
 import os
-import statistics
-import time
 
 import jax
 import jax.numpy as jnp
+from _timing import time_call
 
 import sff_jax as sj
-
-
-def _time(fn, *args, repeats):
-    t0 = time.perf_counter()
-    jax.block_until_ready(fn(*args))
-    compile_s = time.perf_counter() - t0
-    runs = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        jax.block_until_ready(fn(*args))
-        runs.append(time.perf_counter() - t0)
-    return compile_s, statistics.median(runs), min(runs), max(runs)
 
 
 def main():
@@ -54,7 +41,7 @@ def main():
                 return sj.simulate(m, p.dynamics, sj.initial_state(p), controls, p.dt).states
 
             fn = jax.jit(jax.vmap(run))
-            compile_s, med, lo, hi = _time(fn, stacked, repeats=args.repeats)
+            compile_s, med, lo, hi = time_call(fn, stacked, repeats=args.repeats)
             per = med / (batch * args.n) * 1e6
             print(f"{name:>7} {batch:>6} {compile_s:>12.2f} {med:>11.4f} {lo:>8.4f} {hi:>8.4f} "
                   f"{per:>23.2f}")

@@ -45,12 +45,17 @@ class FSDREPlan(eqx.Module):
     status: Array
 
 
-def _equilibrated_solve(M: Float[Array, "n n"], r: Float[Array, " n"]) -> Array:
+def equilibration(M: Float[Array, "n n"]) -> tuple[Array, Array]:
+    """Row then column scalings (each max-|entry| to 1) of M; diag(row)·M·diag(col) is what
+    `_equilibrated_solve` factorises."""
     row = 1.0 / jnp.max(jnp.abs(M), axis=1)
-    Mr = M * row[:, None]
-    col = 1.0 / jnp.max(jnp.abs(Mr), axis=0)
-    y = jnp.linalg.solve(Mr * col[None, :], r * row)
-    return y * col
+    col = 1.0 / jnp.max(jnp.abs(M * row[:, None]), axis=0)
+    return row, col
+
+
+def _equilibrated_solve(M: Float[Array, "n n"], r: Float[Array, " n"]) -> Array:
+    row, col = equilibration(M)
+    return jnp.linalg.solve(M * row[:, None] * col[None, :], r * row) * col
 
 
 class FiniteSDRE(eqx.Module):

@@ -27,6 +27,12 @@ def gravity_acceleration(r: Vector3, mu: ScalarLike, j2: ScalarLike, r_e: Scalar
     return two_body_acceleration(r, mu) + j2_acceleration(r, mu, j2, r_e)
 
 
+def cube_ratio_minus_one(q):
+    """(1 + q)^{3/2} − 1 without cancellation for small q (q = |r_d|²/|r_c|² − 1):
+    ((1+q)³ − 1)/((1+q)^{3/2} + 1) with (1+q)³ − 1 = q(3 + 3q + q²)."""
+    return q * (3.0 + 3.0 * q + q * q) / ((1.0 + q) ** 1.5 + 1.0)
+
+
 def relative_two_body_acceleration(r_chief: Vector3, delta: Vector3, mu: ScalarLike) -> Vector3:
     """Two-body acceleration of the deputy minus that of the chief (km/s²), deputy at
     `r_chief + delta`.
@@ -39,9 +45,5 @@ def relative_two_body_acceleration(r_chief: Vector3, delta: Vector3, mu: ScalarL
     # |r_d|² / |r_c|² − 1 = q, without forming |r_d|² − |r_c|² from two large numbers.
     q = (2.0 * (r_chief @ delta) + delta @ delta) / rc2
     rd3 = (rc2 * (1.0 + q)) ** 1.5
-    # 1 − (1+q)^{3/2} without cancellation: (1+q)^{3/2} − 1 = ((1+q)³ − 1)/((1+q)^{3/2} + 1)
-    # and (1+q)³ − 1 = q(3 + 3q + q²).
-    s = (1.0 + q) ** 1.5
-    one_minus_s = -q * (3.0 + 3.0 * q + q * q) / (s + 1.0)
-    inv_diff = one_minus_s / rd3  # = 1/|r_d|³ − 1/|r_c|³
+    inv_diff = -cube_ratio_minus_one(q) / rd3  # = 1/|r_d|³ − 1/|r_c|³
     return -mu * (delta / rd3 + r_chief * inv_diff)

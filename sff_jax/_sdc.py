@@ -9,6 +9,7 @@ thesis' weaker baseline.
 import jax.numpy as jnp
 
 from ._custom_types import Array, Float, HillState, ScalarLike
+from ._gravity import cube_ratio_minus_one
 from ._hill_models import keplerian_chief
 from ._params import DynamicsParams
 
@@ -68,8 +69,7 @@ def sdc_method2(t: ScalarLike, X: HillState, params: DynamicsParams) -> Float[Ar
     q = (2.0 * r_c * x1 + x1**2 + x3**2 + x5**2) / r_c**2  # |r_d|²/r_c² − 1
     sigma_z = (1.0 + q) ** -1.5
     # σ_y = 1 − (1+q)^{-3/2} = ((1+q)^{3/2} − 1)/(1+q)^{3/2}, formed without cancellation.
-    s = (1.0 + q) ** 1.5
-    sigma_y = q * (3.0 + 3.0 * q + q * q) / (s + 1.0) / s
+    sigma_y = cube_ratio_minus_one(q) / (1.0 + q) ** 1.5
     x_safe = jnp.where(jnp.abs(x1) < _X_GUARD_KM, jnp.where(x1 < 0, -_X_GUARD_KM, _X_GUARD_KM),
                        x1)
     sigma_x = (r_c / x_safe + 1.0) * sigma_y

@@ -181,16 +181,15 @@ def test_finite_sdre_last_steps_bounded_under_model_mismatch():
 
 
 def test_equilibrated_phi12_is_well_conditioned_at_every_horizon():
-    from sff_jax._fsdre import _equilibrated_solve  # noqa: F401  (the solve used)
+    from sff_jax._fsdre import equilibration
 
     p = sj.get_scenario("thesis-fsdre-e015").params()
     controller = sj.finite_sdre(p)
     H = controller.hamiltonian(0.0, sj.initial_state(p))
     for horizon in (2000.0, 100.0, 10.0, 1.0):
-        M = np.asarray(jax.scipy.linalg.expm(H * horizon))[:6, 6:]
-        Mr = M / np.abs(M).max(axis=1)[:, None]
-        scaled = Mr / np.abs(Mr).max(axis=0)[None, :]
-        assert np.linalg.cond(scaled) < 100
+        M = jax.scipy.linalg.expm(H * horizon)[:6, 6:]
+        row, col = equilibration(M)
+        assert np.linalg.cond(np.asarray(M * row[:, None] * col[None, :])) < 100
     assert np.linalg.cond(np.asarray(jax.scipy.linalg.expm(H * 2000.0))[:6, 6:]) > 1e5
 
 
