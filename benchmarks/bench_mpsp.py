@@ -4,9 +4,11 @@
 
 Per-iteration time is the slope between runs of exactly k1 and k2 iterations (tolerances set so
 the loop never stops early), so guess and scoring are excluded; per-solve time is a converged
-solve from the LQR guess. Compile time is reported apart; medians of `--repeats`. IPOPT is timed
-as a re-solve of the parametric problem (symbolic set-up excluded). Device, dtype, versions and
-core count are printed. Not a test: no thresholds.
+solve from the LQR guess without the truth-plant re-simulation (`verify=False`, as IPOPT's
+time has none); the truth errors printed come from a separate verified solve. Compile time is
+reported apart; medians of `--repeats`. IPOPT is timed as a re-solve of the parametric problem
+(symbolic set-up excluded). Device, dtype, versions and core count are printed. Not a test: no
+thresholds.
 """
 
 import argparse
@@ -34,11 +36,11 @@ def _batch(scenario, size):
     return jax.tree.map(lambda *v: jnp.stack(v), *params)
 
 
-def _solver(method, model, options):
+def _solver(method, model, options, verify=False):
     if method == "gmpsp":
-        return lambda p: solve_gmpsp(p, model=model, options=options)
+        return lambda p: solve_gmpsp(p, model=model, options=options, verify=verify)
     scheme = method.split("-")[1]
-    return lambda p: solve_mpsp(p, model=model, scheme=scheme, options=options)
+    return lambda p: solve_mpsp(p, model=model, scheme=scheme, options=options, verify=verify)
 
 
 def _median_time(fn, arg, repeats):
@@ -57,9 +59,11 @@ def bench(method, model, params, batch, repeats, k1=2, k2=12):
     per_iter = (timings[k2] - timings[k1]) / (k2 - k1)
     solve = jax.jit(vm(_solver(method, model, IterationOptions())))
     t0 = time.perf_counter()
-    sol = jax.block_until_ready(solve(params))
+    jax.block_until_ready(solve(params))
     first_call = time.perf_counter() - t0
     med, lo, hi = _median_time(solve, params, repeats)
+    verified = jax.jit(vm(_solver(method, model, IterationOptions(), verify=True)))
+    sol = jax.block_until_ready(verified(params))
     return {
         "method": method, "model": model, "batch": batch, "compile_s": first_call,
         "compile_fixed_iter_s": compile_s, "iteration_s_median": per_iter,

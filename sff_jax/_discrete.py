@@ -72,5 +72,5 @@ class DiscreteMap(eqx.Module):
             x_next = self.step(chief, x, u, params, dt)
             return x_next, x_next
 
-        _, xs = jax.lax.scan(step, x0, (chiefs, controls), unroll=8)
+        _, xs = jax.lax.scan(step, x0, (chiefs, controls))
         return jnp.concatenate([x0[None], xs])

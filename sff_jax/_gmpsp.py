@@ -1,14 +1,24 @@
 """Generalized MPSP (thesis chapter 7): continuous-time sensitivities by a backward adjoint.
 
-Per iteration: the plant model is integrated forward with diffrax under the current
-zero-order-hold controls; then, interval by interval from t_f back to 0, the adjoint
-Ẇ = −W ∂f/∂X (rows of W by `jax.vjp`, never a dense Jacobian) is integrated from
-W(t_f) = ∂h/∂X together with S(t) = ∫_t^{t_{k+1}} W ∂f/∂U ds, so that
-B_k = ∫_{t_k}^{t_{k+1}} W(t) ∂f/∂U dt is the quadrature matched to the ZOH control on
-[t_k, t_{k+1}) (thesis eqs. for B_c and A_λ, b_λ in the ZOH parameterisation). The state is
-integrated backward with the adjoint, re-anchored at the stored forward state X_{k+1} on every
-interval; by default each interval is one eighth-order Dopri8 step (local error ~(ωΔt)⁹), or
-adaptive with `adaptive_adjoint=True`. The closed-form update is MPSP's.
+Per iteration: the plant model is integrated forward under the current zero-order-hold
+controls; then, interval by interval from t_f back to 0, the adjoint Ẇ = −W ∂f/∂X (rows of W
+by `jax.vjp`, never a dense Jacobian) is integrated from W(t_f) = ∂h/∂X together with
+S(t) = ∫_t^{t_{k+1}} W ∂f/∂U ds, so that B_k = ∫_{t_k}^{t_{k+1}} W(t) ∂f/∂U dt is the
+quadrature matched to the ZOH control on [t_k, t_{k+1}) (thesis eqs. for B_c and A_λ, b_λ in
+the ZOH parameterisation). The state is integrated backward with the adjoint, re-anchored at
+the stored forward state X_{k+1} on every interval. The closed-form update is MPSP's.
+
+Integration: by default one step per control interval of an explicit tableau, forward Dopri8
+(local error ~(ωΔt)⁹: at rounding level for Δt of seconds about an orbit of hours) and
+adjoint Bosh3. The plant's accuracy fixes where the iteration converges (the terminal
+constraint is met on the integrated plant); the sensitivities only set how exactly the
+converged controls satisfy the optimality conditions U_k = R_k⁻¹B_kᵀν, and the third-order
+adjoint's error on B_k is ~3e-11 relative at Δt = 1 s (its effort agrees with a Dopri8
+adjoint's to ~1e-12; `adjoint="dopri8"` costs 4× more per iteration for that last digit),
+with the stages unrolled (`sff_jax._rk`) and the chief's anomaly at every stage time evaluated
+once per solve. `forward="adaptive"` / `adjoint="adaptive"` use diffrax's adaptive Dopri8 with
+`rtol`/`atol` instead. Either way, the converged controls are re-simulated on the adaptive
+truth plant, so any integration error shows in the reported terminal error.
 """
 
 import diffrax
@@ -21,70 +31,112 @@ from ._models import MODELS, Model
 from ._mpsp import DEFAULT_OPTIONS, initial_guess
 from ._params import ScenarioParams
 from ._relative_orbit import initial_state, target_state
+from ._rk import TABLEAUX, rk_step, stage_nodes
 from ._simulate import Integrator, simulate
 from ._solution import Solution, score
-from ._static_programming import IterationOptions, iterate
+from ._static_programming import IterationOptions, closed_form_update, iterate
+
+INTEGRATIONS = ("adaptive", *TABLEAUX)
 
 
-def _adjoint_field(model: Model, params):
-    def field(t, y, u):
-        x, W, _ = y
-        fx, pullback = jax.vjp(lambda xx, uu: model.vector_field(t, xx, uu, params), x, u)
-        Wfx, Wfu = jax.vmap(pullback)(W)
-        return fx, -Wfx, -Wfu
+def _stage_chiefs(model: Model, params, n_steps: int, dt, method: str, backward: bool):
+    """The model's chief quantities at every stage time of every interval, leaves (N, s):
+    forward stages t_k + c_i Δt, or backward ones t_{k+1} − c_i Δt."""
+    k = jnp.arange(n_steps, dtype=jnp.float64)[:, None]
+    c = stage_nodes(method)[None, :]
+    ts = ((k + 1) - c) * dt if backward else (k + c) * dt
+    at = jax.vmap(jax.vmap(model.chief, in_axes=(0, None)), in_axes=(0, None))
+    return at(ts, params)
 
-    return field
+
+def fixed_step_rollout(model: Model, params, x0, U, dt, method: str, chiefs):
+    """Model states X_0…X_N (N+1, n): one `method` step per ZOH interval."""
+    def step(x, chief_u):
+        chief, u = chief_u
+        x_next = rk_step(lambda c, y: model.field(c, y, u, params), chief, x, dt, method)
+        return x_next, x_next
+
+    _, xs = jax.lax.scan(step, x0, (chiefs, U))
+    return jnp.concatenate([x0[None], xs])
 
 
-def gmpsp_sensitivities(model: Model, params: ScenarioParams, U, states,
-                        integrator: Integrator | None):
-    """B_k (N, 6, 3) from the backward adjoint over each ZOH interval: adaptive with
-    `integrator`, or (None) one eighth-order Dopri8 step per interval."""
+def _adjoint_rhs(model: Model, params, chief, y, u):
+    """(Ẋ, Ẇ, Ṡ) = (f, −W∂f/∂X, −W∂f/∂U), the rows of W pulled back by one `jax.vjp`; time
+    runs backward, so S accumulates ∫ W ∂f/∂U over the interval."""
+    x, W, _ = y
+    fx, pullback = jax.vjp(lambda xx, uu: model.field(chief, xx, uu, params), x, u)
+    Wfx, Wfu = jax.vmap(pullback)(W)
+    return fx, -Wfx, -Wfu
+
+
+def gmpsp_sensitivities(model: Model, params: ScenarioParams, U, states, method: str,
+                        chiefs=None, integrator: Integrator | None = None):
+    """B_k (N, 6, 3) from the backward adjoint over each ZOH interval: one `method` step per
+    interval using the backward stage `chiefs` (`_stage_chiefs`), or, with
+    `method="adaptive"`, diffrax's adaptive Dopri8 with `integrator`'s tolerances."""
     dyn, dt = params.dynamics, params.dt
-    field = _adjoint_field(model, dyn)
     W_N = jax.jacfwd(model.to_hill)(states[-1], dyn)
+    ks = jnp.arange(U.shape[0], dtype=jnp.float64)
 
-    def back(W, k_u_x):
-        k, u, x_next = k_u_x
+    def back(W, xs):
+        k, u, x_next, chief = xs
         t1 = (k + 1) * dt
         y0 = (x_next, W, jnp.zeros((W.shape[0], u.shape[0])))
-        if integrator is None:  # one Dopri8 step per interval: local error ~(ωΔt)⁹, no loop
-            sol = diffrax.diffeqsolve(diffrax.ODETerm(field), diffrax.Dopri8(), t1, t1 - dt,
-                                      dt0=-dt, y0=y0, args=u, saveat=diffrax.SaveAt(t1=True),
-                                      stepsize_controller=diffrax.ConstantStepSize(),
-                                      max_steps=1)
+        if method == "adaptive":
+            def field(t, y, u_):
+                return _adjoint_rhs(model, dyn, model.chief(t, dyn), y, u_)
+
+            sol = integrator.solve(field, y0, u, t1, t1 - dt, diffrax.SaveAt(t1=True),
+                                   dt0=-dt)
+            _, W_k, S = jax.tree.map(lambda leaf: leaf[-1], sol.ys)
         else:
-            sol = integrator.solve(field, y0, u, t1, t1 - dt, diffrax.SaveAt(t1=True), dt0=-dt)
-        _, W_k, S = jax.tree.map(lambda leaf: leaf[-1], sol.ys)
+            _, W_k, S = rk_step(lambda c, y: _adjoint_rhs(model, dyn, c, y, u), chief, y0, -dt,
+                                method)
         return W_k, S
 
-    ks = jnp.arange(U.shape[0], dtype=jnp.float64)
-    _, B = jax.lax.scan(back, W_N, (ks, U, states[1:]), reverse=True)
+    _, B = jax.lax.scan(back, W_N, (ks, U, states[1:], chiefs), reverse=True)
     return B
 
 
 @eqx.filter_jit
 def solve_gmpsp(params: ScenarioParams, *, model: str = "truth", guess: str = "lqr",
                 controls0=None, options: IterationOptions = DEFAULT_OPTIONS,
-                rtol: float = 1e-12, atol: float = 1e-12,
-                adaptive_adjoint: bool = False) -> Solution:
-    """G-MPSP solve: same problem and stopping rules as `solve_mpsp`, with the plant integrated
-    by diffrax (adaptive Dopri8, `rtol`/`atol`) instead of a fixed discrete map. The adjoint
-    takes one Dopri8 step per control interval (`adaptive_adjoint=True`: adaptive, same
-    tolerances); the sensitivities only steer the iteration, the plant stays adaptive."""
+                forward: str = "dopri8", adjoint: str = "bosh3",
+                rtol: float = 1e-12, atol: float = 1e-12, verify: bool = True) -> Solution:
+    """G-MPSP solve: same problem and stopping rules as `solve_mpsp`, with the plant's
+    continuous dynamics integrated over each control interval instead of a discrete map.
+
+    `forward` / `adjoint`: the tableau taking one step per control interval ("dopri8",
+    "dopri5", "tsit5", "bosh3"), or "adaptive" (diffrax adaptive Dopri8 with `rtol`/`atol`).
+    `verify=False` skips the truth-plant re-simulation (truth errors NaN; for timing).
+    """
+    for name, value in (("forward", forward), ("adjoint", adjoint)):
+        if value not in INTEGRATIONS:
+            raise ValueError(f"unknown {name} integration {value!r}: choose one of "
+                             f"{', '.join(INTEGRATIONS)}")
     m = MODELS[model]
-    dyn = params.dynamics
-    integrator = Integrator(rtol=rtol, atol=atol) if adaptive_adjoint else None
+    dyn, dt, n = params.dynamics, params.dt, params.n_steps
     U0 = initial_guess(DiscreteMap(m, "rk4"), params, guess, controls0)
     x0_hill = initial_state(params)
+    x0 = m.initial_state(x0_hill, dyn)
+    fwd_chiefs = None if forward == "adaptive" else _stage_chiefs(m, dyn, n, dt, forward, False)
+    adj_chiefs = (jnp.zeros(n) if adjoint == "adaptive"
+                  else _stage_chiefs(m, dyn, n, dt, adjoint, True))
+    integrator = Integrator(rtol=rtol, atol=atol, throw=False)
 
     def evaluate(U):
-        traj = simulate(m, dyn, x0_hill, U, params.dt, rtol=rtol, atol=atol, throw=False)
-        return traj.model_states, traj.states[-1]
+        if forward == "adaptive":
+            states = simulate(m, dyn, x0_hill, U, dt, rtol=rtol, atol=atol,
+                              throw=False).model_states
+        else:
+            states = fixed_step_rollout(m, dyn, x0, U, dt, forward, fwd_chiefs)
+        return states, m.to_hill(states[-1], dyn)
 
-    result = iterate(U0, evaluate,
-                     lambda U, states: gmpsp_sensitivities(m, params, U, states, integrator),
-                     target_state(params), params.dt * params.r_weight, params.dt, options)
+    def update(U, states, dY):
+        B = gmpsp_sensitivities(m, params, U, states, adjoint, adj_chiefs, integrator)
+        return closed_form_update(B, U, dY, dt * params.r_weight)
+
+    result = iterate(U0, evaluate, update, target_state(params), dt, options)
     hill = jax.vmap(m.to_hill, in_axes=(0, None))(result.model_states, dyn)
     return score("gmpsp", params, result.controls, hill, result.status, result.iterations,
-                 history=result.history)
+                 history=result.history, verify=verify)

@@ -5,6 +5,13 @@ import jax.numpy as jnp
 from ._custom_types import ScalarLike, Vector3
 
 
+def dot3(a: Vector3, b: Vector3):
+    """a·b of 3-vectors (leading axis) as an explicit sum of products: elementwise, so XLA fuses
+    it with its neighbours instead of emitting a separate reduction kernel, and it broadcasts
+    over trailing batch axes."""
+    return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+
+
 def two_body_acceleration(r: Vector3, mu: ScalarLike) -> Vector3:
     """Point-mass gravity −μ r/|r|³ (km/s²) at ECI position `r` (km)."""
     return -mu * r / jnp.linalg.norm(r) ** 3
@@ -16,9 +23,9 @@ def j2_acceleration(r: Vector3, mu: ScalarLike, j2: ScalarLike, r_e: ScalarLike)
     The gradient of −(μ/r)(R_E/r)² J2 P₂(Z/r) with P₂(s) = (3s² − 1)/2 (thesis section
     "J2 Perturbation model", erratum 7: the printed P₂ has +1).
     """
-    r2 = r @ r
+    r2 = dot3(r, r)
     s2 = r[2] ** 2 / r2
-    k = -1.5 * j2 * mu * r_e**2 / r2**2.5
+    k = -1.5 * j2 * mu * r_e**2 / (r2 * r2 * jnp.sqrt(r2))
     return k * jnp.stack([r[0] * (1 - 5 * s2), r[1] * (1 - 5 * s2), r[2] * (3 - 5 * s2)])
 
 
@@ -30,7 +37,8 @@ def gravity_acceleration(r: Vector3, mu: ScalarLike, j2: ScalarLike, r_e: Scalar
 def cube_ratio_minus_one(q):
     """(1 + q)^{3/2} − 1 without cancellation for small q (q = |r_d|²/|r_c|² − 1):
     ((1+q)³ − 1)/((1+q)^{3/2} + 1) with (1+q)³ − 1 = q(3 + 3q + q²)."""
-    return q * (3.0 + 3.0 * q + q * q) / ((1.0 + q) ** 1.5 + 1.0)
+    s = 1.0 + q
+    return q * (3.0 + 3.0 * q + q * q) / (s * jnp.sqrt(s) + 1.0)
 
 
 def relative_two_body_acceleration(r_chief: Vector3, delta: Vector3, mu: ScalarLike) -> Vector3:
@@ -41,9 +49,10 @@ def relative_two_body_acceleration(r_chief: Vector3, delta: Vector3, mu: ScalarL
     the bracketed difference of inverse cubes formed without cancellation, so the result keeps
     full relative precision when |δ| ≪ |r_c| (Encke's formulation).
     """
-    rc2 = r_chief @ r_chief
+    rc2 = dot3(r_chief, r_chief)
     # |r_d|² / |r_c|² − 1 = q, without forming |r_d|² − |r_c|² from two large numbers.
-    q = (2.0 * (r_chief @ delta) + delta @ delta) / rc2
-    rd3 = (rc2 * (1.0 + q)) ** 1.5
+    q = (2.0 * dot3(r_chief, delta) + dot3(delta, delta)) / rc2
+    rd2 = rc2 * (1.0 + q)
+    rd3 = rd2 * jnp.sqrt(rd2)  # x·√x: exact to rounding and far cheaper than x**1.5
     inv_diff = -cube_ratio_minus_one(q) / rd3  # = 1/|r_d|³ − 1/|r_c|³
     return -mu * (delta / rd3 + r_chief * inv_diff)

@@ -11,13 +11,14 @@ import equinox as eqx
 import jax
 import jax.numpy as jnp
 
+from ._batch_last import batched_update
 from ._discrete import DiscreteMap
 from ._lqr import lqr_tracker
 from ._models import MODELS
-from ._params import ScenarioParams
+from ._params import DynamicsParams, ScenarioParams
 from ._relative_orbit import initial_state, target_state
 from ._solution import Solution, score
-from ._static_programming import IterationOptions, iterate
+from ._static_programming import IterationOptions, closed_form_update, iterate
 
 GUESSES = ("lqr", "zero")
 DEFAULT_OPTIONS = IterationOptions()
@@ -56,11 +57,10 @@ def _matmul_elementwise(a, b):
     return (a[:, :, None] * b[None, :, :]).sum(axis=1)
 
 
-def mpsp_sensitivities(fmap: DiscreteMap, params: ScenarioParams, U, states, chiefs):
+def mpsp_sensitivities(fmap: DiscreteMap, dyn: DynamicsParams, dt, U, states, chiefs):
     """B_k = ∂Y_N/∂U_k (N, 6, 3) by the backward recursion of eq. b_coeff:
     W_N = ∂h/∂X_N, B_k = W_{k+1}∂F_k/∂U_k, W_k = W_{k+1}∂F_k/∂X_k, one reverse scan, with the
-    per-step Jacobians of all steps from one vmapped `jax.jacfwd`."""
-    dyn, dt = params.dynamics, params.dt
+    per-step Jacobians of all steps from one vmapped `jax.jacfwd` (time step `dt`, s)."""
     jac = jax.vmap(jax.jacfwd(fmap.step, argnums=(1, 2)), in_axes=(0, 0, 0, None, None))
     A, Bu = jac(chiefs, states[:-1], U, dyn, dt)
     W_N = jax.jacfwd(fmap.model.to_hill)(states[-1], dyn)
@@ -76,12 +76,16 @@ def mpsp_sensitivities(fmap: DiscreteMap, params: ScenarioParams, U, states, chi
 @eqx.filter_jit
 def solve_mpsp(params: ScenarioParams, *, model: str = "truth", scheme: str = "rk4",
                guess: str = "lqr", controls0=None,
-               options: IterationOptions = DEFAULT_OPTIONS) -> Solution:
+               options: IterationOptions = DEFAULT_OPTIONS, batch_last: bool = True,
+               verify: bool = True) -> Solution:
     """MPSP solve of the scenario: minimum ½Σ U_kᵀR_kU_k (R_k = Δt·R) with the hard terminal
     constraint h(X_N) = X*(t_f), on `model` discretised by `scheme` ("euler" or "rk4").
 
     `guess`: "lqr" (default) or "zero", or pass `controls0` (N, 3). The returned `Solution`
     has per-iteration `history`; its terminal error is re-simulated on the truth plant.
+    Under `jax.vmap`, the update runs the batch-last kernel of `sff_jax._batch_last`
+    (`batch_last=False`: plain vmap of the one-scenario code, same results to rounding).
+    `verify=False` skips the truth-plant re-simulation (truth errors NaN; for timing).
     """
     fmap = DiscreteMap(MODELS[model], scheme)
     dyn = params.dynamics
@@ -94,9 +98,16 @@ def solve_mpsp(params: ScenarioParams, *, model: str = "truth", scheme: str = "r
         states = fmap.rollout(x0, U, dyn, params.dt, chiefs)
         return states, fmap.model.to_hill(states[-1], dyn)
 
+    def single_update(U, states, dY, chiefs, dyn, dt, r_k):
+        B = mpsp_sensitivities(fmap, dyn, dt, U, states, chiefs)
+        return closed_form_update(B, U, dY, r_k)
+
+    # One scenario: the code above; under vmap: the batch-last kernel (`_batch_last`).
+    update = batched_update(fmap, single_update) if batch_last else single_update
+    r_k = params.dt * params.r_weight
     result = iterate(U0, evaluate,
-                     lambda U, states: mpsp_sensitivities(fmap, params, U, states, chiefs),
-                     target_state(params), params.dt * params.r_weight, params.dt, options)
+                     lambda U, states, dY: update(U, states, dY, chiefs, dyn, params.dt, r_k),
+                     target_state(params), params.dt, options)
     hill = jax.vmap(fmap.model.to_hill, in_axes=(0, None))(result.model_states, dyn)
     return score(f"mpsp-{scheme}", params, result.controls, hill, result.status,
-                 result.iterations, history=result.history)
+                 result.iterations, history=result.history, verify=verify)

@@ -25,7 +25,8 @@ FeedbackLaw = Callable[[ScalarLike, HillState], Control]
 
 
 class Integrator(eqx.Module):
-    """Adaptive Dopri8 settings shared by every simulation (static: a change recompiles)."""
+    """Dopri8 settings shared by every simulation (static: a change recompiles): adaptive with
+    `rtol`/`atol` by default, or `fixed_steps` equal steps per solve."""
 
     rtol: float = eqx.field(static=True, default=DEFAULT_RTOL)
     atol: float = eqx.field(static=True, default=DEFAULT_ATOL)
@@ -37,13 +38,21 @@ class Integrator(eqx.Module):
                                                  default=diffrax.RecursiveCheckpointAdjoint())
     """How derivatives pass through the solves: the default supports reverse mode;
     `diffrax.ForwardMode()` supports forward mode (`jax.jvp`, `jax.jacfwd`)."""
+    fixed_steps: int = eqx.field(static=True, default=0)
+    """0: adaptive. k > 0: exactly k equal Dopri8 steps per solve (no error control; for
+    short intervals where one eighth-order step is already at rounding level)."""
 
     def solve(self, field, x0, args, t0, t1, saveat, dt0=None) -> diffrax.Solution:
+        if self.fixed_steps:
+            controller = diffrax.ConstantStepSize()
+            dt0, max_steps = (t1 - t0) / self.fixed_steps, self.fixed_steps
+        else:
+            controller = diffrax.PIDController(rtol=self.rtol, atol=self.atol)
+            max_steps = self.max_steps
         return diffrax.diffeqsolve(
             diffrax.ODETerm(field), diffrax.Dopri8(), t0, t1, dt0=dt0, y0=x0, args=args,
-            saveat=saveat,
-            stepsize_controller=diffrax.PIDController(rtol=self.rtol, atol=self.atol),
-            max_steps=self.max_steps, throw=self.throw, adjoint=self.adjoint)
+            saveat=saveat, stepsize_controller=controller, max_steps=max_steps,
+            throw=self.throw, adjoint=self.adjoint)
 
 
 class Trajectory(eqx.Module):
@@ -101,17 +110,18 @@ def _zoh_scan(model, params, x0, dt, n_steps, control_at, cstate0, integrator: I
 def simulate(model: Model, params: DynamicsParams, X0: HillState,
              controls: Float[Array, "N 3"], dt: ScalarLike, *, rtol: float = DEFAULT_RTOL,
              atol: float = DEFAULT_ATOL, max_steps: int = 4096, throw: bool = True,
-             adjoint: diffrax.AbstractAdjoint | None = None) -> Trajectory:
+             adjoint: diffrax.AbstractAdjoint | None = None,
+             fixed_steps: int = 0) -> Trajectory:
     """Simulate `model` under a control history held constant on each [t_k, t_k + Δt).
 
     **Arguments:** `X0` the Hill state at t = 0 (6,); `controls` (N, 3) km/s² in the Hill frame;
-    `dt` the step Δt (s); `rtol`, `atol`, `max_steps`, `throw`, `adjoint`: see
-    `Integrator` (`max_steps` per interval).
+    `dt` the step Δt (s); `rtol`, `atol`, `max_steps`, `throw`, `adjoint`, `fixed_steps`: see
+    `Integrator` (`max_steps` and `fixed_steps` per interval).
 
     Each interval is its own adaptive solve, so the integrator never steps across a control
     discontinuity.
     """
-    integrator = _integrator(rtol, atol, max_steps, throw, adjoint)
+    integrator = _integrator(rtol, atol, max_steps, throw, adjoint, fixed_steps)
     return _simulate(model, _f64_tree(params), _f64(X0), _f64(controls), _f64(dt), integrator)
 
 
@@ -203,8 +213,8 @@ def _propagate(model, params, X0, ts, integrator):
     return jax.vmap(model.to_hill, in_axes=(0, None))(sol.ys, params)
 
 
-def _integrator(rtol, atol, max_steps, throw, adjoint) -> Integrator:
+def _integrator(rtol, atol, max_steps, throw, adjoint, fixed_steps=0) -> Integrator:
     adjoint = diffrax.RecursiveCheckpointAdjoint() if adjoint is None else adjoint
     return Integrator(rtol=float(rtol), atol=float(atol), max_steps=int(max_steps),
-                      throw=bool(throw), adjoint=adjoint)
+                      throw=bool(throw), adjoint=adjoint, fixed_steps=int(fixed_steps))
 

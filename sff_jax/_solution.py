@@ -61,18 +61,23 @@ def control_metrics(controls: Float[Array, "N 3"], dt) -> tuple[Array, Array]:
 
 def score(method: str, params: ScenarioParams, controls, states, status, iterations,
           history: dict | None = None, info: dict | None = None,
-          truth_states=None) -> Solution:
+          truth_states=None, verify: bool = True) -> Solution:
     """Build the `Solution` of a control history: re-simulate it on the truth plant (the real
     plant's chief, `params.plant`) and compute the SPEC §4 metrics. `truth_states` skips the
-    re-simulation when the method already ran on the truth plant under these controls."""
-    if truth_states is None:
+    re-simulation when the method already ran on the truth plant under these controls;
+    `verify=False` skips it altogether (truth states, terminal error and %ρ_e are then NaN:
+    for timing the solver alone)."""
+    if not verify:
+        truth_states = jnp.full(states.shape[:-1] + (6,), jnp.nan)
+    elif truth_states is None:
         truth = simulate(MODELS["truth"], params.plant, initial_state(params), controls,
                          params.dt, throw=False)
         status = jnp.where(truth.success, status, Status.FAILED)
         truth_states = truth.states
     target = target_state(params)
     effort, delta_v = control_metrics(controls, params.dt)
-    status = jnp.where(jnp.all(jnp.isfinite(truth_states[-1])), status, Status.DIVERGED)
+    if verify:
+        status = jnp.where(jnp.all(jnp.isfinite(truth_states[-1])), status, Status.DIVERGED)
     return Solution(
         method=method, status=status.astype(jnp.int32), iterations=jnp.asarray(iterations),
         controls=controls, ts=params.times, states=states, truth_states=truth_states,

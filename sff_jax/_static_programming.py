@@ -55,13 +55,13 @@ class IterationResult(eqx.Module):
     history: dict
 
 
-def iterate(U0: Float[Array, "N m"], evaluate: Callable, sensitivities: Callable,
-            target: Float[Array, " p"], r_k: Array, dt: Array,
-            options: IterationOptions) -> IterationResult:
+def iterate(U0: Float[Array, "N m"], evaluate: Callable, update: Callable,
+            target: Float[Array, " p"], dt: Array, options: IterationOptions) -> IterationResult:
     """Run the MPSP iteration from the guess `U0`.
 
     `evaluate(U) -> (model states (N+1, n), Y_N (p,))` simulates the method's model;
-    `sensitivities(U, model_states) -> B (N, p, m)`. History (length `max_iter` + 1, entry 0
+    `update(U, model_states, dY) -> (U_new (N, m), cond(A_λ))` is the method's sensitivities
+    followed by `closed_form_update`. History (length `max_iter` + 1, entry 0
     the guess, NaN past the last iterate): `dY_pos_km`, `dY_vel_km_s`, `rho_error_pct`,
     `effort` (∫|U|²dt) of each evaluated iterate.
     """
@@ -97,8 +97,7 @@ def iterate(U0: Float[Array, "N m"], evaluate: Callable, sensitivities: Callable
     def body(carry):
         U, states, Y, du, i, _, status, hist = carry
         dY = Y - target
-        B = sensitivities(U, states)
-        U_new, cond_num = closed_form_update(B, U, dY, r_k)
+        U_new, cond_num = update(U, states, dY)
         bad_update = ~(cond_num < COND_LIMIT) | ~jnp.all(jnp.isfinite(U_new))
         U_new = jnp.where(bad_update, U, U_new)
         states_new, Y_new = evaluate(U_new)

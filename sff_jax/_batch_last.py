@@ -1,0 +1,116 @@
+"""MPSP's sensitivities and update for a batch of scenarios, with the batch as the last axis.
+
+Under plain `jax.vmap`, the backward recursion W_k = W_{k+1}∂F_k/∂X_k carries (batch, p, n)
+arrays whose innermost axis has 6 entries, and every per-step product becomes a batched 6×6
+matrix product: on a CPU the time goes to shuffling, not arithmetic (3.4 ms per iteration per
+scenario at N = 2000, Euler, batch 64, against 1.2 ms for one scenario alone). Here the
+batch is the last (contiguous) axis instead: per step, the Jacobian columns of all scenarios
+come from n + m forward-mode products (`jax.jvp` against the basis tangents) and the products
+with W are written out as sums of elementwise products over the middle index, which XLA fuses
+into a few vectorised loops. The batch is cut into chunks of `CHUNK` scenarios (padded with
+copies of the last one) so that one step's arrays stay in the first-level cache; chunks run
+one after another (`lax.map`).
+
+`batched_update` wraps the one-scenario update with `jax.custom_batching.custom_vmap`: called
+for one scenario it is the one-scenario code; under `vmap` it runs this kernel. The results
+are the same sums in another order (agreement to rounding, tested).
+"""
+
+import jax
+import jax.numpy as jnp
+from jax.custom_batching import custom_vmap
+
+from ._discrete import DiscreteMap
+
+CHUNK = 64
+"""Scenarios per chunk of the batch-last kernel."""
+
+
+def matmul_last(a, b):
+    """(p, n, B) × (n, m, B) → (p, m, B): one matrix product per batch entry, as an explicit
+    sum over n of broadcast elementwise products (fused, vectorised over B)."""
+    out = a[:, 0, None, :] * b[None, 0, :, :]
+    for i in range(1, a.shape[1]):
+        out = out + a[:, i, None, :] * b[None, i, :, :]
+    return out
+
+
+def solve_update(B, U, dY, r_k, A_acc, b_acc):
+    """The closed-form update (thesis eq. MPSP_CNTRL) from the accumulated sums, batch last.
+
+    `B` (N, p, m, G) sensitivities, `U` (N, m, G), `dY` (p, G), `r_k` (G,), `A_acc` (p, p, G)
+    = Σ_k B_kB_kᵀ, `b_acc` (p, G) = Σ_k B_kU_k. **Returns:** U_new (N, m, G), cond(A_λ) (G,).
+    """
+    A_lam = jnp.moveaxis(-A_acc / r_k, -1, 0)  # (G, p, p)
+    rhs = jnp.moveaxis(dY - b_acc, -1, 0)
+    nu = jnp.moveaxis(jnp.linalg.solve(A_lam, rhs[..., None])[..., 0], 0, -1)  # (p, G)
+    U_new = (B * nu[None, :, None, :]).sum(axis=1) / r_k
+    return U_new, jnp.linalg.cond(A_lam)
+
+
+def chunk_update(fmap: DiscreteMap, U, states, dY, chiefs, dyn, dt, r_k):
+    """One MPSP update for G scenarios, all arrays batch last: `U` (N, m, G), `states`
+    (N+1, n, G), `dY` (p, G), `chiefs` leaves (N, G), `dyn` leaves (G,), `dt` and `r_k` (G,).
+
+    W_N = ∂h/∂X_N, then per step, in one reverse scan: the columns of ∂F_k/∂X_k and
+    ∂F_k/∂U_k by n + m JVPs, B_k = W_{k+1}∂F_k/∂U_k, W_k = W_{k+1}∂F_k/∂X_k (thesis eq.
+    b_coeff); then the sums A = Σ B_kB_kᵀ and b = Σ B_kU_k of eq. MPSP_CNTRL as fused
+    reductions over k (accumulating them inside the scan was slower).
+    """
+    n, m, G = states.shape[1], U.shape[1], U.shape[-1]
+    step = jax.vmap(fmap.step, in_axes=-1, out_axes=-1)
+    W_N = jax.vmap(jax.jacfwd(fmap.model.to_hill), in_axes=-1, out_axes=-1)(states[-1], dyn)
+    basis = jnp.eye(n + m)
+    tangent_x = jnp.broadcast_to(basis[:, :n, None], (n + m, n, G))
+    tangent_u = jnp.broadcast_to(basis[:, n:, None], (n + m, m, G))
+
+    def back(W, xs):
+        chief, x, u = xs
+
+        def column(tx, tu):
+            return jax.jvp(lambda xx, uu: step(chief, xx, uu, dyn, dt), (x, u), (tx, tu))[1]
+
+        cols = jnp.moveaxis(jax.vmap(column)(tangent_x, tangent_u), 0, 1)  # (n, n+m, G)
+        B_k = matmul_last(W, cols[:, n:])  # (p, m, G)
+        return matmul_last(W, cols[:, :n]), B_k
+
+    _, B = jax.lax.scan(back, W_N, (chiefs, states[:-1], U), reverse=True)  # (N, p, m, G)
+    A_acc = (B[:, :, None] * B[:, None]).sum(axis=(0, 3))
+    b_acc = (B * U[:, None]).sum(axis=(0, 2))
+    return solve_update(B, U, dY, r_k, A_acc, b_acc)
+
+
+def _to_chunks(x, size, chunk):
+    """(size, ...) → (C, ..., chunk), padding with copies of the last entry."""
+    c = -(-size // chunk)
+    pad = c * chunk - size
+    if pad:
+        x = jnp.concatenate([x, jnp.broadcast_to(x[-1:], (pad,) + x.shape[1:])])
+    return jnp.moveaxis(x.reshape((c, chunk) + x.shape[1:]), 1, -1)
+
+
+def _from_chunks(x, size):
+    """(C, ..., chunk) → (size, ...)."""
+    x = jnp.moveaxis(x, -1, 1)
+    return x.reshape((-1,) + x.shape[2:])[:size]
+
+
+def batched_update(fmap: DiscreteMap, single_update):
+    """`single_update(U, states, dY, chiefs, dyn, dt, r_k) -> (U_new, cond)` for one scenario,
+    made to run `chunk_update` (batch last, chunked) when vmapped."""
+
+    @custom_vmap
+    def update(U, states, dY, chiefs, dyn, dt, r_k):
+        return single_update(U, states, dY, chiefs, dyn, dt, r_k)
+
+    @update.def_vmap
+    def rule(axis_size, in_batched, *args):
+        args = jax.tree.map(
+            lambda a, batched: a if batched else jnp.broadcast_to(a, (axis_size,) + a.shape),
+            args, tuple(in_batched))
+        chunk = min(CHUNK, axis_size)
+        chunked = jax.tree.map(lambda a: _to_chunks(a, axis_size, chunk), args)
+        U_new, cond = jax.lax.map(lambda a: chunk_update(fmap, *a), chunked)
+        return (_from_chunks(U_new, axis_size), _from_chunks(cond, axis_size)), (True, True)
+
+    return update

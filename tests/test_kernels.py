@@ -1,0 +1,95 @@
+"""The fast paths of the solvers against plain code: the batch-last MPSP update, the unrolled
+Runge–Kutta step, the fixed-step G-MPSP, and the XLA:CPU flag set at import."""
+
+import diffrax
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import sff_jax as sj
+from sff_jax import _batch_last
+from sff_jax._gmpsp import solve_gmpsp
+from sff_jax._mpsp import solve_mpsp
+from sff_jax._rk import TABLEAUX, rk_step, stage_nodes
+from sff_jax._xla_flags import SMALL_LOOP_OPTION, configure_xla_flags
+
+
+def _batch(n_scenarios, tf_s=300.0):
+    base = sj.get_scenario("thesis-mpsp-ecc").replace(tf_s=tf_s)
+    params = [base.replace(chief=sj.ChiefElements(10000.0 + 500.0 * k, 0.1 * k, 0.0, 0.0, 0.0,
+                                                  30.0 * k)).params()
+              for k in range(n_scenarios)]
+    return params, jax.tree.map(lambda *v: jnp.stack(v), *params)
+
+
+@pytest.mark.parametrize("scheme", ["euler", "rk4"])
+def test_batch_last_kernel_equals_plain_vmap_with_padding(monkeypatch, scheme):
+    # Chunks of 2 over 3 scenarios: two chunks, the second padded with a copy.
+    monkeypatch.setattr(_batch_last, "CHUNK", 2)
+    params, batch = _batch(3)
+    fast = jax.vmap(lambda q: solve_mpsp(q, model="kepler", scheme=scheme))(batch)
+    plain = jax.vmap(lambda q: solve_mpsp(q, model="kepler", scheme=scheme,
+                                          batch_last=False))(batch)
+    assert np.all(np.asarray(fast.status) == sj.Status.CONVERGED)
+    np.testing.assert_array_equal(fast.iterations, plain.iterations)
+    scale = float(jnp.max(jnp.abs(plain.controls)))
+    np.testing.assert_allclose(fast.controls, plain.controls, rtol=0, atol=1e-12 * scale)
+    np.testing.assert_allclose(fast.effort, plain.effort, rtol=1e-12)
+
+
+def test_matmul_last_is_a_batched_matrix_product():
+    rng = np.random.default_rng(0)
+    a, b = rng.normal(size=(4, 6, 5)), rng.normal(size=(6, 3, 5))
+    expected = np.einsum("pnb,nmb->pmb", a, b)
+    np.testing.assert_allclose(_batch_last.matmul_last(jnp.asarray(a), jnp.asarray(b)),
+                               expected, rtol=1e-14, atol=1e-14)
+
+
+@pytest.mark.parametrize("method", list(TABLEAUX))
+def test_unrolled_rk_step_equals_diffrax_step(method):
+    # A time-dependent, nonlinear test field with a pytree state.
+    def field(t, y):
+        return {"x": jnp.stack([y["x"][1], -jnp.sin(y["x"][0]) + 0.1 * jnp.cos(t)]),
+                "s": y["x"][0] ** 2}
+
+    y0 = {"x": jnp.array([0.3, -0.2]), "s": jnp.array(0.0)}
+    t0, h = 0.7, 0.05
+    ours = rk_step(field, t0 + stage_nodes(method) * h, y0, h, method)
+    solver = {"dopri8": diffrax.Dopri8(), "dopri5": diffrax.Dopri5(),
+              "tsit5": diffrax.Tsit5(), "bosh3": diffrax.Bosh3()}[method]
+    term = diffrax.ODETerm(lambda t, y, args: field(t, y))
+    state = solver.init(term, t0, t0 + h, y0, None)
+    ref = solver.step(term, t0, t0 + h, y0, None, state, False)[0]
+    for key in y0:
+        np.testing.assert_allclose(ours[key], ref[key], rtol=1e-14, atol=1e-16)
+
+
+def test_fixed_step_gmpsp_equals_adaptive_gmpsp():
+    p = sj.get_scenario("thesis-mpsp-ecc").replace(tf_s=400.0).params()
+    fixed = solve_gmpsp(p, model="kepler")
+    adaptive = solve_gmpsp(p, model="kepler", forward="adaptive", adjoint="adaptive")
+    assert int(fixed.status) == int(adaptive.status) == sj.Status.CONVERGED
+    assert float(fixed.effort) == pytest.approx(float(adaptive.effort), rel=1e-10)
+    assert float(jnp.linalg.norm(fixed.terminal_error[0::2])) <= 1e-9
+    with pytest.raises(ValueError, match="unknown adjoint integration"):
+        solve_gmpsp(p, model="kepler", adjoint="euler")
+
+
+def test_unverified_solve_says_so_with_nan_truth_errors():
+    p = sj.get_scenario("thesis-mpsp-ecc").replace(tf_s=300.0).params()
+    sol = solve_mpsp(p, model="kepler", verify=False)
+    assert int(sol.status) == sj.Status.CONVERGED
+    assert np.all(np.isnan(np.asarray(sol.terminal_error)))
+    assert float(jnp.linalg.norm(sol.predicted_terminal_error[0::2])) <= 1e-9
+
+
+def test_xla_flag_is_added_once_and_never_over_a_users_setting():
+    env = {}
+    assert configure_xla_flags(env) and SMALL_LOOP_OPTION in env["XLA_FLAGS"]
+    assert not configure_xla_flags(env)  # already there
+    user = "--xla_backend_extra_options=foo=1"
+    mine = {"XLA_FLAGS": user}
+    assert not configure_xla_flags(mine) and mine["XLA_FLAGS"] == user
+    keep = {"SFF_JAX_KEEP_XLA_FLAGS": "1", "XLA_FLAGS": "--xla_force_host_platform_device_count=2"}
+    assert not configure_xla_flags(keep) and "extra" not in keep["XLA_FLAGS"]
