@@ -238,6 +238,81 @@ def _cmd_compare(args) -> int:
     return 0
 
 
+def _cmd_sweep(args) -> int:
+    import os
+
+    from ._sweep import AXES, SweepError, read_sweep, run_sweep, summary, sweep_table
+
+    scenario = _scenario_from_args(args)
+    axes = {name: getattr(args, name) for name in AXES if getattr(args, name) is not None}
+    try:
+        table = sweep_table(axes, j2=args.j2, samples=args.samples, seed=args.seed)
+        meta = {"command_line": ["sff-jax", *(args.argv or [])], "seed": args.seed,
+                "axes": axes, "j2": args.j2, "samples": args.samples}
+        if args.distributed:
+            import jax
+
+            jax.distributed.initialize()
+        run_sweep(scenario, table, args.out, method=args.method, chunk=args.chunk,
+                  resume=args.resume, metadata=meta, progress=not args.quiet,
+                  model=args.model, scheme=args.scheme, guess=args.guess,
+                  max_iter=args.max_iter)
+        df = read_sweep(args.out)
+    except SweepError as err:
+        raise UsageError(str(err)) from None
+    stats = summary(df)
+    if args.csv:
+        df.to_csv(os.path.join(args.out, "results.csv"), index=False)
+    figures = []
+    if args.plot:
+        from ._sweep_plot import plot_sweep
+
+        figures = plot_sweep(df, args.out)
+    if args.json:
+        print(json.dumps({"method": args.method, "out": args.out, "summary": stats,
+                          "figures": figures}, indent=2))
+        return 0
+    print(f"{args.method}: {stats['converged']}/{stats['scenarios']} converged "
+          f"({100 * stats['success_rate']:.1f} %), results in {args.out}")
+    print(f"{'quantity':<26} {'5 %':>12} {'median':>12} {'95 %':>12}")
+    for key, label in (("rho_error_pct", "%rho_e"), ("effort", "effort [km2/s3]"),
+                       ("delta_v_km_s", "delta-v [km/s]"),
+                       ("terminal_error_km", "truth terminal error [km]")):
+        q = stats[key]
+        print(f"{label:<26} {q['q05']:>12.4e} {q['q50']:>12.4e} {q['q95']:>12.4e}")
+    for path in figures:
+        print(f"figure: {path}")
+    return 0
+
+
+def _int_list(flag: str, text: str) -> list[int]:
+    try:
+        values = [int(v) for v in text.split(",") if v.strip()]
+    except ValueError:
+        raise UsageError(f"{flag} {text!r}: expected comma-separated integers") from None
+    if not values or min(values) < 1:
+        raise UsageError(f"{flag} {text!r}: expected positive integers")
+    return values
+
+
+def _cmd_bench(args) -> int:
+    from ._bench import BENCH_METHODS, format_bench, run_bench
+
+    methods = [m.strip() for m in args.methods.split(",") if m.strip()]
+    for m in methods:
+        if m not in BENCH_METHODS:
+            raise UsageError(f"--methods: unknown method {m!r} (choose from "
+                             f"{', '.join(BENCH_METHODS)})")
+    batches = _int_list("--batch", args.batch)
+    ns = _int_list("--N", args.N)
+    if args.repeats < 1:
+        raise UsageError(f"--repeats {args.repeats}: must be >= 1")
+    report = run_bench(methods, batches, ns, repeats=args.repeats, model=args.model,
+                       progress=lambda msg: print(msg, file=sys.stderr, flush=True))
+    print(json.dumps(report, indent=2) if args.json else format_bench(report))
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The `sff-jax` argument parser."""
     parser = _Parser(prog="sff-jax", description="Differentiable satellite formation-flying "
@@ -292,6 +367,54 @@ def build_parser() -> argparse.ArgumentParser:
     _add_scenario_args(p)
     p.add_argument("--json", action="store_true", help="print one JSON document")
     p.set_defaults(func=_cmd_compare)
+
+    p = sub.add_parser("sweep", help="solve a grid or Monte-Carlo batch of scenarios",
+                       description="Solve many variants of a base scenario, one compiled vmapped "
+                       "call per chunk, results written chunk by chunk (Parquet) to --out. An "
+                       "axis is START:STOP:COUNT (inclusive grid; grids combine as a full "
+                       "product), one value, or with --samples uniform(lo,hi) / "
+                       "normal(mean,std).")
+    p.add_argument("--method", required=True,
+                   choices=[m for m, spec in METHODS.items() if spec.jitted])
+    _add_scenario_args(p)
+    p.add_argument("--out", required=True, metavar="DIR", help="output directory")
+    p.add_argument("--model", choices=list(MODELS), default=None)
+    p.add_argument("--scheme", choices=("euler", "rk4"), default=None)
+    p.add_argument("--guess", choices=("lqr", "zero"), default=None)
+    p.add_argument("--max-iter", type=int, default=None)
+    p.add_argument("--e", metavar="SPEC", help="chief eccentricity")
+    p.add_argument("--rho-f", dest="rho_f", metavar="SPEC", help="final rho [km]")
+    p.add_argument("--theta0", metavar="SPEC", help="initial relative-orbit phase [deg]")
+    p.add_argument("--a-km", dest="a_km", metavar="SPEC", help="chief semi-major axis [km]")
+    p.add_argument("--i-deg", dest="i_deg", metavar="SPEC", help="chief inclination [deg]")
+    p.add_argument("--theta-f", dest="theta_f", metavar="SPEC", help="final phase [deg]")
+    p.add_argument("--j2", choices=("on", "off", "both"), default=None)
+    p.add_argument("--samples", type=int, default=None, help="Monte-Carlo sample count")
+    p.add_argument("--seed", type=int, default=0, help="Monte-Carlo seed (default 0)")
+    p.add_argument("--chunk", type=int, default=256, help="scenarios per compiled call")
+    p.add_argument("--resume", action="store_true", help="continue a killed sweep in --out")
+    p.add_argument("--csv", action="store_true", help="also write results.csv")
+    p.add_argument("--plot", action="store_true", help="write figures into --out")
+    p.add_argument("--distributed", action="store_true",
+                   help="call jax.distributed.initialize() first (one process per host)")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.add_argument("--json", action="store_true", help="print one JSON document")
+    p.set_defaults(func=_cmd_sweep)
+
+    p = sub.add_parser("bench", help="time the methods at equal accuracy",
+                       description="Per-iteration and per-solve times (medians, compile apart) "
+                       "with iterations, effort and truth-plant error, on thesis-mpsp-ecc with "
+                       "t_f = N s; batches vary the chief's eccentricity.")
+    p.add_argument("--methods", default="mpsp,gmpsp",
+                   help="comma-separated: mpsp (RK4 map), mpsp-euler, gmpsp, ipopt, lqr, sdre, "
+                   "fsdre (default mpsp,gmpsp)")
+    p.add_argument("--batch", default="1", help="comma-separated batch sizes (default 1)")
+    p.add_argument("--N", default="2000", help="comma-separated step counts (default 2000)")
+    p.add_argument("--repeats", type=int, default=3, help="timed repeats (default 3)")
+    p.add_argument("--model", choices=list(MODELS), default="kepler",
+                   help="model every method runs on (default kepler)")
+    p.add_argument("--json", action="store_true", help="print one JSON document")
+    p.set_defaults(func=_cmd_bench)
     return parser
 
 
@@ -300,6 +423,7 @@ def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     try:
         args = parser.parse_args(argv)
+        args.argv = list(sys.argv[1:] if argv is None else argv)
         return args.func(args)
     except (UsageError, ScenarioError) as err:
         print(f"sff-jax: error: {err}", file=sys.stderr)

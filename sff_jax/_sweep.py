@@ -1,0 +1,383 @@
+"""Batch sweeps: a table of scenarios (grid or Monte Carlo over scenario axes) solved chunk by
+chunk with one compiled, vmapped call per chunk, written to disk as it goes.
+
+Output (a directory): `metadata.json` (versions, device, dtype, command line, seed, axes,
+base scenario, chunk size) and one Parquet file per chunk, `chunk-00000.parquet`, …, each
+written to a temporary name and renamed, so a killed sweep loses at most the chunk in flight
+and `resume=True` solves only the missing chunks. Parquet because it is columnar, typed and
+compressed, keeps float64 exactly, and pandas (`pd.read_parquet(DIR)`), polars
+(`pl.read_parquet(f"{DIR}/*.parquet")`) and pyarrow read the directory directly; `read_sweep`
+returns it as one pandas DataFrame sorted by scenario index.
+
+Chunks have a fixed size: the last one is padded with copies of its last scenario (the padded
+rows are dropped), so every chunk runs the same compiled function. With several devices each
+chunk is laid out over a 1-D mesh of all of them (`NamedSharding`, batch axis split) and the
+chunk size is rounded up to a multiple of the device count.
+"""
+
+import dataclasses
+import hashlib
+import itertools
+import json
+import math
+import os
+import re
+import sys
+import time
+from collections.abc import Callable
+from importlib.metadata import version as _version
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from ._scenario import Scenario, ScenarioError
+from ._solution import Solution
+from ._solve import METHODS, default_model
+from ._static_programming import IterationOptions
+from ._status import Status
+
+
+class SweepError(ValueError):
+    """A bad sweep specification (axis, distribution, output directory): raised before any
+    compute."""
+
+
+@dataclasses.dataclass(frozen=True)
+class AxisSpec:
+    """One sweep axis: its column name, unit and how it changes the base scenario."""
+
+    name: str
+    column: str
+    unit: str
+    apply: Callable[[Scenario, float], Scenario]
+
+
+def _chief(s: Scenario, **kw) -> Scenario:
+    return s.replace(chief=dataclasses.replace(s.chief, **kw))
+
+
+def _initial(s: Scenario, **kw) -> Scenario:
+    return s.replace(initial=dataclasses.replace(s.initial, **kw))
+
+
+def _final(s: Scenario, **kw) -> Scenario:
+    return s.replace(final=dataclasses.replace(s.final, **kw))
+
+
+AXES: dict[str, AxisSpec] = {a.name: a for a in (
+    AxisSpec("e", "e", "", lambda s, v: _chief(s, e=v)),
+    AxisSpec("rho_f", "rho_f_km", "km", lambda s, v: _final(s, rho_km=v)),
+    AxisSpec("theta0", "theta0_deg", "deg", lambda s, v: _initial(s, theta_deg=v)),
+    AxisSpec("a_km", "a_km", "km", lambda s, v: _chief(s, a_km=v)),
+    AxisSpec("i_deg", "i_deg", "deg", lambda s, v: _chief(s, i_deg=v)),
+    AxisSpec("theta_f", "theta_f_deg", "deg", lambda s, v: _final(s, theta_deg=v)),
+)}
+"""Continuous axes (CLI `--e`, `--rho-f`, …): final ρ, initial/final phase θ, chief a, e, i."""
+
+_NUM = r"[-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?"
+_GRID = re.compile(rf"^\s*({_NUM})\s*:\s*({_NUM})\s*:\s*(\d+)\s*$")
+_DIST = re.compile(rf"^\s*(uniform|normal)\s*\(\s*({_NUM})\s*,\s*({_NUM})\s*\)\s*$")
+_VALUE = re.compile(rf"^\s*({_NUM})\s*$")
+J2_CHOICES = ("on", "off", "both")
+
+
+def parse_axis(name: str, spec: str, samples: int | None, rng: np.random.Generator):
+    """The values of axis `name` from `spec`: a grid `START:STOP:COUNT` (inclusive), one value,
+    or (with `samples`) `uniform(lo,hi)` / `normal(mean,std)` drawn from `rng`."""
+    flag = f"--{name.replace('_', '-')}"
+    if m := _GRID.match(spec):
+        if samples is not None:
+            raise SweepError(f"{flag} {spec}: with --samples give a distribution such as "
+                             "uniform(0,0.5) or one value, not a grid")
+        start, stop, count = float(m[1]), float(m[2]), int(m[3])
+        if count < 1:
+            raise SweepError(f"{flag} {spec}: COUNT must be >= 1")
+        if count == 1 and start != stop:
+            raise SweepError(f"{flag} {spec}: one point needs START = STOP")
+        return np.linspace(start, stop, count)
+    if m := _DIST.match(spec):
+        if samples is None:
+            raise SweepError(f"{flag} {spec}: a distribution needs --samples S")
+        kind, p1, p2 = m[1], float(m[2]), float(m[3])
+        if kind == "uniform":
+            if not p1 < p2:
+                raise SweepError(f"{flag} {spec}: uniform(lo,hi) needs lo < hi")
+            return rng.uniform(p1, p2, samples)
+        if not p2 > 0:
+            raise SweepError(f"{flag} {spec}: normal(mean,std) needs std > 0")
+        return rng.normal(p1, p2, samples)
+    if m := _VALUE.match(spec):
+        return np.array([float(m[1])])
+    raise SweepError(f"{flag} {spec!r}: expected START:STOP:COUNT (e.g. 0:0.5:11), one value, "
+                     "uniform(lo,hi) or normal(mean,std)")
+
+
+def sweep_table(axes: dict[str, str], *, j2: str | None = None, samples: int | None = None,
+                seed: int = 0) -> dict[str, np.ndarray]:
+    """The sweep's input columns (one row per scenario). Grids combine as a full product; with
+    `samples`, distribution axes are drawn together (S rows, axes in `AXES` order, from
+    `seed`) and single values are held. `j2`: "on", "off" or "both" (doubles the rows)."""
+    unknown = set(axes) - set(AXES)
+    if unknown:
+        raise SweepError(f"unknown axis {sorted(unknown)[0]!r}: axes are {', '.join(AXES)}")
+    if samples is not None and samples < 1:
+        raise SweepError(f"--samples {samples}: must be >= 1")
+    if j2 is not None and j2 not in J2_CHOICES:
+        raise SweepError(f"--j2 {j2}: choose one of {', '.join(J2_CHOICES)}")
+    rng = np.random.default_rng(seed)
+    values = {name: parse_axis(name, axes[name], samples, rng) for name in AXES if name in axes}
+    names = list(values)
+    if samples is not None:
+        rows = [{n: float(values[n][k if values[n].size > 1 else 0]) for n in names}
+                for k in range(samples)]
+    else:
+        rows = [dict(zip(names, combo, strict=True))
+                for combo in itertools.product(*(values[n].tolist() for n in names))]
+    j2_values = {"on": [True], "off": [False], "both": [False, True]}.get(j2, [None])
+    table = {AXES[n].column: np.array([r[n] for r in rows for _ in j2_values], dtype=np.float64)
+             for n in names}
+    if j2 is not None:
+        table["j2"] = np.array([v for _ in rows for v in j2_values], dtype=bool)
+    n_rows = len(rows) * len(j2_values)
+    table = {"scenario": np.arange(n_rows, dtype=np.int64), **table}
+    return table
+
+
+def table_scenarios(base: Scenario, table: dict[str, np.ndarray]) -> list[Scenario]:
+    """The validated scenario of every row; a row the scenario rules refuse is reported with
+    its index and values."""
+    by_column = {a.column: a for a in AXES.values()}
+    out = []
+    for k in range(table["scenario"].size):
+        s = base
+        try:
+            for column, values in table.items():
+                if column in by_column:
+                    s = by_column[column].apply(s, float(values[k]))
+                elif column == "j2":
+                    s = s.replace(j2=bool(values[k]))
+        except ScenarioError as err:
+            where = ", ".join(f"{c}={table[c][k]:g}" for c in table if c != "scenario")
+            raise SweepError(f"scenario {k} ({where}): {err}") from None
+        out.append(s)
+    return out
+
+
+def stack_params(scenarios: list[Scenario]):
+    """The scenarios' `ScenarioParams` stacked along a leading batch axis (all must share
+    `n_steps`, the static grid size)."""
+    steps = {s.n_steps for s in scenarios}
+    if len(steps) != 1:
+        raise SweepError(f"every scenario of a sweep needs the same number of steps, got "
+                         f"{sorted(steps)}")
+    params = [s.params() for s in scenarios]
+    return jax.tree.map(lambda *v: jnp.asarray(np.stack([np.asarray(x) for x in v])), *params)
+
+
+def batch_solver(method: str, base: Scenario, *, model: str | None = None,
+                 scheme: str | None = None, guess: str | None = None,
+                 max_iter: int | None = None, sdc: int | None = None):
+    """`jit(vmap(solve))` of `method` with its options: one compiled function for every chunk
+    of the sweep (same chunk size and grid)."""
+    if method not in METHODS or not METHODS[method].jitted:
+        jax_methods = [m for m, s in METHODS.items() if s.jitted]
+        raise SweepError(f"--method {method}: a sweep runs one of {', '.join(jax_methods)}")
+    spec = METHODS[method]
+    options = {"model": model or default_model(method, base)}
+    for key, value in (("scheme", scheme), ("guess", guess), ("sdc", sdc)):
+        if value is not None:
+            if key not in spec.options:
+                raise SweepError(f"--{key} does not apply to {method}")
+            options[key] = value
+    if max_iter is not None:
+        if "options" not in spec.options:
+            raise SweepError(f"--max-iter does not apply to {method}")
+        options["options"] = IterationOptions(max_iter=int(max_iter))
+    fn = spec.function
+    return jax.jit(jax.vmap(lambda p: fn(p, **options))), options
+
+
+def solution_columns(sol: Solution) -> dict[str, np.ndarray]:
+    """The per-scenario result columns of a batched `Solution`."""
+    err = np.asarray(sol.terminal_error)
+    status = np.asarray(sol.status)
+    return {
+        "status": np.array([Status(int(s)).label for s in status]),
+        "converged": status == Status.CONVERGED,
+        "iterations": np.asarray(sol.iterations).astype(np.int64),
+        "terminal_error_km": np.linalg.norm(err[:, 0::2], axis=1),
+        "terminal_velocity_error_km_s": np.linalg.norm(err[:, 1::2], axis=1),
+        "predicted_terminal_error_km": np.linalg.norm(
+            np.asarray(sol.predicted_terminal_error)[:, 0::2], axis=1),
+        "rho_error_pct": np.asarray(sol.rho_error_pct),
+        "effort": np.asarray(sol.effort),
+        "delta_v_km_s": np.asarray(sol.delta_v),
+    }
+
+
+def _pad(tree, size: int):
+    """Pad the leading axis of every leaf to `size` with copies of the last entry."""
+    def pad(a):
+        extra = size - a.shape[0]
+        return a if extra == 0 else jnp.concatenate([a, jnp.repeat(a[-1:], extra, axis=0)])
+    return jax.tree.map(pad, tree)
+
+
+def _device_layout(tree):
+    """Lay the batch axis over all devices (1-D mesh) when there are several."""
+    devices = jax.devices()
+    if len(devices) == 1:
+        return tree
+    mesh = jax.sharding.Mesh(np.array(devices), ("batch",))
+    sharding = jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec("batch"))
+    return jax.device_put(tree, sharding)
+
+
+def chunk_path(out_dir: str, index: int) -> str:
+    return os.path.join(out_dir, f"chunk-{index:05d}.parquet")
+
+
+def _write_parquet(path: str, columns: dict[str, np.ndarray]) -> None:
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    tmp = path + ".tmp"
+    pq.write_table(pa.table(columns), tmp)
+    os.replace(tmp, path)
+
+
+def table_digest(table: dict[str, np.ndarray]) -> str:
+    """A fingerprint of the input table, so `--resume` refuses a directory of another sweep."""
+    h = hashlib.sha256()
+    for key in sorted(table):
+        h.update(key.encode())
+        h.update(np.ascontiguousarray(table[key]).tobytes())
+    return h.hexdigest()[:16]
+
+
+class Progress:
+    """A one-line progress bar on stderr: scenarios done, scenarios/s, ETA."""
+
+    def __init__(self, total: int, stream=sys.stderr, enabled: bool = True):
+        self.total, self.stream, self.enabled = total, stream, enabled
+        self.t0 = time.perf_counter()
+        self.done_at_start = None
+
+    def update(self, done: int) -> None:
+        if not self.enabled:
+            return
+        if self.done_at_start is None:
+            self.done_at_start, self.t0 = done, time.perf_counter()
+            return
+        elapsed = time.perf_counter() - self.t0
+        rate = (done - self.done_at_start) / elapsed if elapsed > 0 else float("nan")
+        eta = (self.total - done) / rate if rate > 0 else float("nan")
+        width = 30
+        filled = int(width * done / max(self.total, 1))
+        bar = "#" * filled + "-" * (width - filled)
+        eta_s = "--" if not math.isfinite(eta) else f"{int(eta // 60)}m{int(eta % 60):02d}s"
+        self.stream.write(f"\r[{bar}] {done}/{self.total} scenarios  {rate:8.1f} scen/s  "
+                          f"ETA {eta_s}  ")
+        self.stream.flush()
+
+    def close(self) -> None:
+        if self.enabled:
+            self.stream.write("\n")
+            self.stream.flush()
+
+
+def run_sweep(base: Scenario, table: dict[str, np.ndarray], out_dir: str, *, method: str,
+              chunk: int = 256, resume: bool = False, metadata: dict | None = None,
+              progress: bool = True, **solver_options) -> dict:
+    """Solve every row of `table` (from `sweep_table`) and write the results to `out_dir`.
+
+    Returns the metadata record (also written as `metadata.json`). Each process of a
+    multi-host run (`jax.distributed.initialize`) solves the chunks i with
+    i mod process_count = process_index and writes its own chunk files.
+    """
+    if chunk < 1:
+        raise SweepError(f"--chunk {chunk}: must be >= 1")
+    n_dev = len(jax.devices())
+    chunk = -(-chunk // n_dev) * n_dev
+    scenarios = table_scenarios(base, table)  # validates every row before any compute
+    solver, options = batch_solver(method, base, **solver_options)
+    n_rows = table["scenario"].size
+    n_chunks = -(-n_rows // chunk)
+    digest = table_digest(table)
+    meta_path = os.path.join(out_dir, "metadata.json")
+    if os.path.exists(meta_path):
+        if not resume:
+            raise SweepError(f"--out {out_dir} already holds a sweep: pass --resume to continue "
+                             "it, or choose another directory")
+        with open(meta_path) as f:
+            old = json.load(f)
+        if old.get("table_digest") != digest or old.get("chunk") != chunk \
+                or old.get("method") != method:
+            raise SweepError(f"--resume: {out_dir} holds a different sweep (other axes, "
+                             "method or chunk size)")
+    os.makedirs(out_dir, exist_ok=True)
+    record = {
+        **(metadata or {}), "method": method,
+        "options": {k: (v if isinstance(v, str | int | float) else repr(v))
+                    for k, v in options.items()},
+        "base_scenario": base.summary(), "rows": n_rows, "chunk": chunk, "chunks": n_chunks,
+        "table_digest": digest, "columns": list(table),
+        "versions": {"jax": jax.__version__, "jaxlib": _version("jaxlib"),
+                     "numpy": np.__version__},
+        "device": f"{jax.devices()[0].device_kind} ({jax.default_backend()})",
+        "devices": n_dev, "dtype": str(jnp.zeros(()).dtype),
+        "process_index": jax.process_index(), "process_count": jax.process_count(),
+    }
+    if jax.process_index() == 0:
+        with open(meta_path + ".tmp", "w") as f:
+            json.dump(record, f, indent=2)
+        os.replace(meta_path + ".tmp", meta_path)
+    mine = [i for i in range(n_chunks) if i % jax.process_count() == jax.process_index()]
+    todo = [i for i in mine if not os.path.exists(chunk_path(out_dir, i))]
+    bar = Progress(n_rows, enabled=progress)
+    done = sum(min(chunk, n_rows - i * chunk) for i in range(n_chunks) if i not in todo)
+    bar.update(done)
+    for i in todo:
+        rows = slice(i * chunk, min((i + 1) * chunk, n_rows))
+        params = _device_layout(_pad(stack_params(scenarios[rows]), chunk))
+        sol = jax.block_until_ready(solver(params))
+        n = rows.stop - rows.start  # the padded rows are dropped
+        columns = ({k: v[rows] for k, v in table.items()}
+                   | {k: v[:n] for k, v in solution_columns(sol).items()})
+        _write_parquet(chunk_path(out_dir, i), columns)
+        done += n
+        bar.update(done)
+    bar.close()
+    return record
+
+
+def read_sweep(out_dir: str):
+    """All chunk files of a sweep as one pandas DataFrame, sorted by scenario index."""
+    import glob
+
+    import pyarrow.parquet as pq
+
+    files = sorted(glob.glob(os.path.join(out_dir, "chunk-*.parquet")))
+    if not files:
+        raise SweepError(f"{out_dir}: no sweep results (chunk-*.parquet)")
+    import pyarrow as pa
+
+    df = pa.concat_tables([pq.read_table(f) for f in files]).to_pandas()
+    return df.sort_values("scenario").reset_index(drop=True)
+
+
+QUANTILES = (0.05, 0.5, 0.95)
+
+
+def summary(df) -> dict:
+    """Success rate and 5/50/95 % quantiles of %ρ_e, effort, Δv and terminal error."""
+    conv = df["converged"].to_numpy()
+    out = {"scenarios": int(len(df)), "converged": int(conv.sum()),
+           "success_rate": float(conv.mean()) if len(df) else float("nan")}
+    for col in ("rho_error_pct", "effort", "delta_v_km_s", "terminal_error_km"):
+        values = df[col].to_numpy()
+        values = values[np.isfinite(values)]
+        out[col] = {f"q{int(q * 100):02d}": (float(np.quantile(values, q)) if values.size
+                                             else float("nan")) for q in QUANTILES}
+    return out

@@ -1,0 +1,151 @@
+"""Sweeps against single solves, resume against an uninterrupted run, bad specifications, a
+forced 4-device CPU run against one device, and the bench command's JSON."""
+
+import glob
+import json
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+import sff_jax as sj
+from sff_jax._cli import main
+from sff_jax._mpsp import solve_mpsp
+from sff_jax._sweep import SweepError, read_sweep, run_sweep, sweep_table, table_scenarios
+
+BASE = sj.get_scenario("thesis-mpsp-ecc").replace(tf_s=200.0)
+AXES = {"e": "0:0.3:2", "rho_f": "5:20:2", "theta0": "30"}
+
+
+def _sweep(out, chunk=3):
+    table = sweep_table(AXES)
+    run_sweep(BASE, table, str(out), method="mpsp", chunk=chunk, model="kepler", progress=False)
+    return table, read_sweep(str(out))
+
+
+def test_sweep_rows_equal_single_solves(tmp_path):
+    table, df = _sweep(tmp_path / "s")
+    assert len(df) == 4 and len(glob.glob(str(tmp_path / "s" / "chunk-*.parquet"))) == 2
+    for k, scenario in enumerate(table_scenarios(BASE, table)):
+        assert scenario.chief.e == df["e"][k] and scenario.final.rho_km == df["rho_f_km"][k]
+        assert scenario.initial.theta_deg == 30.0
+        single = solve_mpsp(scenario.params(), model="kepler")
+        assert df["status"][k] == "converged" and df["iterations"][k] == int(single.iterations)
+        assert df["effort"][k] == pytest.approx(float(single.effort), rel=1e-12)
+        assert df["delta_v_km_s"][k] == pytest.approx(float(single.delta_v), rel=1e-12)
+        err = float(np.linalg.norm(np.asarray(single.terminal_error)[0::2]))
+        assert abs(df["terminal_error_km"][k] - err) <= 1e-12 and err <= 1e-9
+
+
+def test_killed_then_resumed_sweep_equals_an_uninterrupted_one(tmp_path):
+    _, whole = _sweep(tmp_path / "whole")
+    _sweep(tmp_path / "cut")
+    # The state a kill during the second chunk leaves: its file absent, a partial temp file.
+    last = tmp_path / "cut" / "chunk-00001.parquet"
+    os.remove(last)
+    (tmp_path / "cut" / "chunk-00001.parquet.tmp").write_bytes(b"partial")
+    with pytest.raises(SweepError, match="--resume"):
+        _sweep(tmp_path / "cut")
+    run_sweep(BASE, sweep_table(AXES), str(tmp_path / "cut"), method="mpsp", chunk=3,
+              model="kepler", resume=True, progress=False)
+    resumed = read_sweep(str(tmp_path / "cut"))
+    assert last.exists()
+    assert resumed.equals(whole)
+    with pytest.raises(SweepError, match="different sweep"):
+        run_sweep(BASE, sweep_table({"e": "0:0.2:2"}), str(tmp_path / "cut"), method="mpsp",
+                  chunk=3, model="kepler", resume=True, progress=False)
+
+
+def test_monte_carlo_table_is_reproducible_from_its_seed():
+    a = sweep_table({"e": "uniform(0,0.5)", "rho_f": "normal(50,5)"}, samples=100, seed=7)
+    b = sweep_table({"e": "uniform(0,0.5)", "rho_f": "normal(50,5)"}, samples=100, seed=7)
+    c = sweep_table({"e": "uniform(0,0.5)", "rho_f": "normal(50,5)"}, samples=100, seed=8)
+    np.testing.assert_array_equal(a["e"], b["e"])
+    assert not np.array_equal(a["e"], c["e"])
+    assert 0 <= a["e"].min() and a["e"].max() <= 0.5 and abs(a["rho_f_km"].mean() - 50) < 2
+    both = sweep_table({"e": "0:0.1:3"}, j2="both")
+    assert both["j2"].tolist() == [False, True] * 3
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["--e", "0:0.5"], "expected START:STOP:COUNT"),
+    (["--e", "uniform(0,0.5)"], "needs --samples"),
+    (["--e", "0:0.5:3", "--samples", "5"], "not a grid"),
+    (["--rho-f", "normal(5,-1)", "--samples", "5"], "std > 0"),
+    (["--e", "0.1:1.2:2"], "scenario 1 (e=1.2)"),
+    (["--chunk", "0"], "--chunk 0"),
+])
+def test_bad_sweep_specifications_fail_before_any_compute(tmp_path, capsys, argv, message):
+    out = tmp_path / "bad"
+    code = main(["sweep", "--method", "mpsp", "--scenario", "thesis-mpsp-ecc", "--out", str(out),
+                 *argv])
+    err = capsys.readouterr().err
+    assert code == 2 and message in err and err.count("\n") == 1
+    assert not glob.glob(str(out / "chunk-*"))
+
+
+def test_cli_sweep_json_summary_csv_and_existing_directory(tmp_path, capsys):
+    out = tmp_path / "cli"
+    argv = ["sweep", "--method", "mpsp", "--model", "kepler", "--scenario-file",
+            str(_scenario_file(tmp_path)), "--e", "0:0.2:2", "--out", str(out), "--quiet",
+            "--csv", "--json"]
+    assert main(argv) == 0
+    record = json.loads(capsys.readouterr().out)
+    assert record["summary"]["scenarios"] == 2 and record["summary"]["success_rate"] == 1.0
+    assert (out / "results.csv").read_text().startswith("scenario,e,")
+    meta = json.loads((out / "metadata.json").read_text())
+    assert meta["dtype"] == "float64" and meta["command_line"][:2] == ["sff-jax", "sweep"]
+    assert main(argv) == 2 and "--resume" in capsys.readouterr().err
+
+
+def _scenario_file(tmp_path):
+    path = tmp_path / "base.toml"
+    path.write_text(sj.scenario_to_toml(BASE))
+    return path
+
+
+FOUR_DEVICES = """
+import sys, jax
+import sff_jax as sj
+from sff_jax._sweep import run_sweep, sweep_table
+assert len(jax.devices()) == 4, jax.devices()
+base = sj.get_scenario("thesis-mpsp-ecc").replace(tf_s=200.0)
+run_sweep(base, sweep_table({"e": "0:0.3:3", "rho_f": "5:20:2"}), sys.argv[1], method="mpsp",
+          chunk=4, model="kepler", progress=False)
+"""
+
+
+def test_forced_four_device_cpu_run_equals_one_device(tmp_path):
+    env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=4")
+    subprocess.run([sys.executable, "-c", FOUR_DEVICES, str(tmp_path / "four")], env=env,
+                   check=True, timeout=600)
+    meta = json.loads((tmp_path / "four" / "metadata.json").read_text())
+    assert meta["devices"] == 4
+    run_sweep(BASE, sweep_table({"e": "0:0.3:3", "rho_f": "5:20:2"}), str(tmp_path / "one"),
+              method="mpsp", chunk=4, model="kepler", progress=False)
+    four, one = read_sweep(str(tmp_path / "four")), read_sweep(str(tmp_path / "one"))
+    assert (four["status"] == one["status"]).all()
+    np.testing.assert_array_equal(four["iterations"], one["iterations"])
+    np.testing.assert_allclose(four["effort"], one["effort"], rtol=1e-11)
+    np.testing.assert_allclose(four["terminal_error_km"], one["terminal_error_km"], atol=1e-11)
+
+
+def test_bench_json_has_the_documented_fields(capsys):
+    assert main(["bench", "--methods", "mpsp,gmpsp", "--batch", "1", "--N", "50,100",
+                 "--repeats", "1", "--json"]) == 0
+    report = json.loads(capsys.readouterr().out)
+    for key in ("device", "dtype", "versions", "cores", "results"):
+        assert key in report
+    assert report["dtype"] == "float64" and len(report["results"]) == 4
+    for row in report["results"]:
+        for key in ("method", "batch", "N", "compile_s", "iteration_s_median", "solve_s_median",
+                    "iterations", "effort", "terminal_error_max"):
+            assert key in row
+        assert row["solve_s_median"] > 0
+        if row["method"] in ("mpsp", "gmpsp"):
+            assert row["iteration_s_median"] > 0 and row["terminal_error_max"] <= 1e-9
+    assert {(h["batch"], h["N"]) for h in report["gmpsp_over_mpsp"]} == {(1, 50), (1, 100)}
+    assert any(s["method"] == "mpsp" for s in report["scaling"])
+    assert main(["bench", "--batch", "0"]) == 2
