@@ -87,6 +87,9 @@ from ._solution import Solution as Solution
 from ._solve import METHODS as METHODS
 from ._solve import solve as solve
 from ._status import Status as Status
+from ._sweep import read_sweep as read_sweep
+from ._sweep import run_sweep as run_sweep
+from ._sweep import sweep_table as sweep_table
 from ._truth import truth as truth
 from ._truth import truth_initial_state as truth_initial_state
 from ._truth import truth_to_hill as truth_to_hill

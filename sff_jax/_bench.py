@@ -13,6 +13,7 @@ time: for a batch, `solve_s_median` is the sum over its scenarios (run for batch
 `IPOPT_MAX_BATCH`, else skipped).
 """
 
+import json
 import math
 import os
 import statistics
@@ -198,6 +199,8 @@ def run_bench(methods, batches, ns, *, repeats: int = 3, model: str = "kepler",
                 row = bench_one(method, batch, n, repeats=repeats, model=model)
                 if row is not None:
                     results.append(row)
+                    if progress:
+                        progress(json.dumps(row))
     return {**environment(), "model": model, "repeats": repeats, "results": results,
             "gmpsp_over_mpsp": headline_ratios(results),
             "scaling": scaling_exponents(results)}

@@ -24,7 +24,6 @@ import os
 import re
 import sys
 import time
-from collections.abc import Callable
 from importlib.metadata import version as _version
 
 import jax
@@ -45,33 +44,23 @@ class SweepError(ValueError):
 
 @dataclasses.dataclass(frozen=True)
 class AxisSpec:
-    """One sweep axis: its column name, unit and how it changes the base scenario."""
+    """One sweep axis: its column name, unit, and the scenario field it sets (`section` is
+    the `Scenario` attribute: chief, initial or final)."""
 
     name: str
     column: str
     unit: str
-    apply: Callable[[Scenario, float], Scenario]
-
-
-def _chief(s: Scenario, **kw) -> Scenario:
-    return s.replace(chief=dataclasses.replace(s.chief, **kw))
-
-
-def _initial(s: Scenario, **kw) -> Scenario:
-    return s.replace(initial=dataclasses.replace(s.initial, **kw))
-
-
-def _final(s: Scenario, **kw) -> Scenario:
-    return s.replace(final=dataclasses.replace(s.final, **kw))
+    section: str
+    field: str
 
 
 AXES: dict[str, AxisSpec] = {a.name: a for a in (
-    AxisSpec("e", "e", "", lambda s, v: _chief(s, e=v)),
-    AxisSpec("rho_f", "rho_f_km", "km", lambda s, v: _final(s, rho_km=v)),
-    AxisSpec("theta0", "theta0_deg", "deg", lambda s, v: _initial(s, theta_deg=v)),
-    AxisSpec("a_km", "a_km", "km", lambda s, v: _chief(s, a_km=v)),
-    AxisSpec("i_deg", "i_deg", "deg", lambda s, v: _chief(s, i_deg=v)),
-    AxisSpec("theta_f", "theta_f_deg", "deg", lambda s, v: _final(s, theta_deg=v)),
+    AxisSpec("e", "e", "", "chief", "e"),
+    AxisSpec("rho_f", "rho_f_km", "km", "final", "rho_km"),
+    AxisSpec("theta0", "theta0_deg", "deg", "initial", "theta_deg"),
+    AxisSpec("a_km", "a_km", "km", "chief", "a_km"),
+    AxisSpec("i_deg", "i_deg", "deg", "chief", "i_deg"),
+    AxisSpec("theta_f", "theta_f_deg", "deg", "final", "theta_deg"),
 )}
 """Continuous axes (CLI `--e`, `--rho-f`, …): final ρ, initial/final phase θ, chief a, e, i."""
 
@@ -150,13 +139,17 @@ def table_scenarios(base: Scenario, table: dict[str, np.ndarray]) -> list[Scenar
     by_column = {a.column: a for a in AXES.values()}
     out = []
     for k in range(table["scenario"].size):
-        s = base
-        try:
-            for column, values in table.items():
-                if column in by_column:
-                    s = by_column[column].apply(s, float(values[k]))
-                elif column == "j2":
-                    s = s.replace(j2=bool(values[k]))
+        changes: dict[str, dict] = {}
+        for column, values in table.items():
+            if column in by_column:
+                axis = by_column[column]
+                changes.setdefault(axis.section, {})[axis.field] = float(values[k])
+        top = {section: dataclasses.replace(getattr(base, section), **fields)
+               for section, fields in changes.items()}
+        if "j2" in table:
+            top["j2"] = bool(table["j2"][k])
+        try:  # all of a row's changes at once: validated as one scenario
+            s = base.replace(**top)
         except ScenarioError as err:
             where = ", ".join(f"{c}={table[c][k]:g}" for c in table if c != "scenario")
             raise SweepError(f"scenario {k} ({where}): {err}") from None
