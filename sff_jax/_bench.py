@@ -15,39 +15,24 @@ time: for a batch, `solve_s_median` is the sum over its scenarios (run for batch
 
 import json
 import math
-import os
 import statistics
 import time
-from importlib.metadata import version
 
 import jax
-import jax.numpy as jnp
 import numpy as np
 
+from ._environment import environment
 from ._presets import get_scenario
 from ._scenario import ChiefElements, Scenario
 from ._solve import METHODS
 from ._static_programming import IterationOptions
 from ._status import Status
+from ._sweep import stack_params
 
 BENCH_METHODS = ("mpsp", "mpsp-euler", "gmpsp", "ipopt", "lqr", "sdre", "fsdre")
 """`mpsp` is MPSP with the RK4 map; `mpsp-euler` the thesis' Euler map."""
 NEVER_STOP = dict(pos_tol_km=-1.0, vel_tol_km_s=-1.0, rho_tol_pct=-1.0, du_tol=-1.0)
 IPOPT_MAX_BATCH = 64
-
-
-def environment() -> dict:
-    """Device, dtype, versions and core count of this run."""
-    names = ("jax", "jaxlib", "diffrax", "equinox", "numpy")
-    versions = {}
-    for name in names:
-        try:
-            versions[name] = version(name)
-        except Exception:  # noqa: BLE001 - a missing package is reported, not fatal
-            versions[name] = None
-    return {"device": f"{jax.devices()[0].device_kind} ({jax.default_backend()})",
-            "devices": len(jax.devices()), "dtype": str(jnp.zeros(()).dtype),
-            "versions": versions, "cores": os.cpu_count()}
 
 
 def bench_scenarios(n_steps: int, batch: int) -> list[Scenario]:
@@ -56,11 +41,6 @@ def bench_scenarios(n_steps: int, batch: int) -> list[Scenario]:
     eccs = np.linspace(0.05, 0.3, batch) if batch > 1 else [base.chief.e]
     return [base.replace(chief=ChiefElements(12000.0, float(e), 0.0, 0.0, 0.0, 10.0))
             for e in eccs]
-
-
-def _stack(scenarios):
-    params = [s.params() for s in scenarios]
-    return jax.tree.map(lambda *v: jnp.stack(v), *params)
 
 
 def _function(method: str, model: str, options=None, verify: bool = False):
@@ -99,7 +79,7 @@ def bench_one(method: str, batch: int, n_steps: int, *, repeats: int = 3, model:
     row = {"method": method, "batch": batch, "N": n_steps, "model": model}
     if method == "ipopt":
         return _bench_ipopt(row, scenarios, repeats, model)
-    params = _stack(scenarios) if batch > 1 else scenarios[0].params()
+    params = stack_params(scenarios) if batch > 1 else scenarios[0].params()
     wrap = jax.vmap if batch > 1 else (lambda f: f)
     iterative = method.split("-")[0] in ("mpsp", "gmpsp")
     if iterative:

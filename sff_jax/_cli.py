@@ -32,6 +32,19 @@ def _add_scenario_args(parser: argparse.ArgumentParser) -> None:
     group.add_argument("--scenario-file", metavar="FILE.toml", help="scenario file (SPEC §9)")
 
 
+def _add_solver_args(parser: argparse.ArgumentParser) -> None:
+    """The per-method options shared by `solve` and `sweep`."""
+    parser.add_argument("--model", choices=list(MODELS), default=None,
+                        help="model the method optimises on / the closed loop runs on "
+                        "(default: the most accurate one, truth; j2 or kepler for ipopt)")
+    parser.add_argument("--scheme", choices=("euler", "rk4"), default=None,
+                        help="MPSP discrete map (default rk4; euler is the thesis')")
+    parser.add_argument("--max-iter", type=int, default=None,
+                        help="MPSP/G-MPSP iteration limit")
+    parser.add_argument("--guess", choices=("lqr", "zero"), default=None,
+                        help="MPSP/G-MPSP initial control history (default lqr)")
+
+
 def _scenario_from_args(args) -> Scenario:
     if args.scenario_file:
         return load_scenario(args.scenario_file)
@@ -342,14 +355,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--method", required=True, choices=list(METHODS),
                    help="; ".join(f"{m.name}: {m.description}" for m in METHODS.values()))
     _add_scenario_args(p)
-    p.add_argument("--model", choices=list(MODELS), default=None,
-                   help="model the method optimises on / the closed loop runs on (default: "
-                   "the most accurate one, truth; j2 or kepler for ipopt)")
-    p.add_argument("--scheme", choices=("euler", "rk4"), default=None,
-                   help="MPSP discrete map (default rk4; euler is the thesis')")
-    p.add_argument("--max-iter", type=int, default=None, help="MPSP/G-MPSP iteration limit")
-    p.add_argument("--guess", choices=("lqr", "zero"), default=None,
-                   help="MPSP/G-MPSP initial control history (default lqr)")
+    _add_solver_args(p)
     p.add_argument("--sdc", type=int, choices=(1, 2), default=None,
                    help="SDC factorisation for sdre/fsdre: 1 (eccentric, default) or 2 "
                    "(circular)")
@@ -378,10 +384,7 @@ def build_parser() -> argparse.ArgumentParser:
                    choices=[m for m, spec in METHODS.items() if spec.jitted])
     _add_scenario_args(p)
     p.add_argument("--out", required=True, metavar="DIR", help="output directory")
-    p.add_argument("--model", choices=list(MODELS), default=None)
-    p.add_argument("--scheme", choices=("euler", "rk4"), default=None)
-    p.add_argument("--guess", choices=("lqr", "zero"), default=None)
-    p.add_argument("--max-iter", type=int, default=None)
+    _add_solver_args(p)
     p.add_argument("--e", metavar="SPEC", help="chief eccentricity")
     p.add_argument("--rho-f", dest="rho_f", metavar="SPEC", help="final rho [km]")
     p.add_argument("--theta0", metavar="SPEC", help="initial relative-orbit phase [deg]")

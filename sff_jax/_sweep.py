@@ -24,12 +24,12 @@ import os
 import re
 import sys
 import time
-from importlib.metadata import version as _version
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
+from ._environment import environment
 from ._scenario import Scenario, ScenarioError
 from ._solution import Solution
 from ._solve import METHODS, default_model
@@ -316,11 +316,7 @@ def run_sweep(base: Scenario, table: dict[str, np.ndarray], out_dir: str, *, met
                     for k, v in options.items()},
         "base_scenario": base.summary(), "rows": n_rows, "chunk": chunk, "chunks": n_chunks,
         "table_digest": digest, "columns": list(table),
-        "versions": {"jax": jax.__version__, "jaxlib": _version("jaxlib"),
-                     "numpy": np.__version__},
-        "device": f"{jax.devices()[0].device_kind} ({jax.default_backend()})",
-        "devices": n_dev, "dtype": str(jnp.zeros(()).dtype),
-        "process_index": jax.process_index(), "process_count": jax.process_count(),
+        **environment(), "process_index": jax.process_index(), "process_count": jax.process_count(),
     }
     if jax.process_index() == 0:
         with open(meta_path + ".tmp", "w") as f:
