@@ -20,6 +20,7 @@ import jax
 import jax.numpy as jnp
 from jax.custom_batching import custom_vmap
 
+from . import _small_linalg as small_linalg
 from ._discrete import DiscreteMap
 
 CHUNK = 64
@@ -39,13 +40,13 @@ def solve_update(B, U, dY, r_k, A_acc, b_acc):
     """The closed-form update (thesis eq. MPSP_CNTRL) from the accumulated sums, batch last.
 
     `B` (N, p, m, G) sensitivities, `U` (N, m, G), `dY` (p, G), `r_k` (G,), `A_acc` (p, p, G)
-    = Σ_k B_kB_kᵀ, `b_acc` (p, G) = Σ_k B_kU_k. **Returns:** U_new (N, m, G), cond(A_λ) (G,).
+    = Σ_k B_kB_kᵀ, `b_acc` (p, G) = Σ_k B_kU_k. **Returns:** U_new (N, m, G), cond₁(A_λ) (G,).
     """
     A_lam = jnp.moveaxis(-A_acc / r_k, -1, 0)  # (G, p, p)
     rhs = jnp.moveaxis(dY - b_acc, -1, 0)
-    nu = jnp.moveaxis(jnp.linalg.solve(A_lam, rhs[..., None])[..., 0], 0, -1)  # (p, G)
-    U_new = (B * nu[None, :, None, :]).sum(axis=1) / r_k
-    return U_new, jnp.linalg.cond(A_lam)
+    nu, cond = jax.vmap(small_linalg.solve_and_cond1)(A_lam, rhs)
+    U_new = (B * jnp.moveaxis(nu, 0, -1)[None, :, None, :]).sum(axis=1) / r_k
+    return U_new, cond
 
 
 def chunk_update(fmap: DiscreteMap, U, states, dY, chiefs, dyn, dt, r_k):

@@ -89,7 +89,9 @@ def bench_one(method: str, batch: int, n_steps: int, *, repeats: int = 3, model:
                                                                            **NEVER_STOP))))
             per_k[k] = _timed(fixed, params, repeats)[2]
         slope = (statistics.median(per_k[k2]) - statistics.median(per_k[k1])) / (k2 - k1)
-        row["iteration_s_median"] = slope
+        # Below the timing noise (tiny N, a loaded machine) the slope can come out <= 0:
+        # reported as missing rather than as a meaningless number.
+        row["iteration_s_median"] = slope if slope > 0 else None
     else:
         row["iteration_s_median"] = None
     solve = jax.jit(wrap(_function(method, model)))

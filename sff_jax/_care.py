@@ -5,8 +5,9 @@ Solves PA + AᵀP − PBR⁻¹BᵀP + Q = 0 (thesis eq. ARE) for the stabilising
 Method: the matrix-sign-function Newton iteration on the Hamiltonian
 H = [[A, −G], [−Q, −Aᵀ]], G = BR⁻¹Bᵀ, with determinant scaling (Byers 1987), then P from the
 stable invariant subspace by least squares, then Newton–Kleinman refinement steps whose
-Lyapunov equations are solved as n²×n² Kronecker systems. Only LU/QR/SVD-type linear algebra
-is used (no `eig`/`schur`, which JAX runs on the CPU only), so it runs on accelerators. The
+Lyapunov equations are solved as n²×n² Kronecker systems. All linear algebra is elementwise
+LU elimination with partial pivoting (`_small_linalg`): no LAPACK custom call (which can deadlock
+multi-device CPU runs) and no `eig`/`schur` (CPU-only in JAX), so it runs on accelerators. The
 refinement brings the relative residual to ~1e-16 even for the thesis' ill-scaled weights
 (Q = I₆, R = 1e8…1e11·I₃ at HCW rates), where SciPy's Schur-based solver stops near 1e-6.
 
@@ -21,6 +22,7 @@ import equinox as eqx
 import jax
 import jax.numpy as jnp
 
+from . import _small_linalg as small_linalg
 from ._custom_types import Array, Float
 from ._status import Status
 
@@ -45,7 +47,7 @@ class CareSolution(eqx.Module):
 
 def relative_residual(A, B, Q, R, P) -> Array:
     """Relative residual of the CARE at P (see `CareSolution.residual`)."""
-    G = B @ jnp.linalg.solve(R, B.T)
+    G = B @ small_linalg.solve(R, B.T)
     PA = P @ A
     PGP = P @ G @ P
     res = PA + PA.T - PGP + Q
@@ -58,7 +60,7 @@ def solve_lyapunov(A: Float[Array, "n n"], C: Float[Array, "n n"]) -> Float[Arra
     n = A.shape[0]
     eye = jnp.eye(n, dtype=A.dtype)
     L = jnp.kron(A.T, eye) + jnp.kron(eye, A.T)  # row-major vec(AᵀX + XA)
-    X = jnp.linalg.solve(L, -C.reshape(-1)).reshape(n, n)
+    X = small_linalg.solve(L, -C.reshape(-1)).reshape(n, n)
     return 0.5 * (X + X.T)
 
 
@@ -71,8 +73,7 @@ def _sign_iteration(H, max_iter, tol):
 
     def body(state):
         W, k, _ = state
-        W_inv = jnp.linalg.inv(W)
-        _, logdet = jnp.linalg.slogdet(W)
+        W_inv, logdet = small_linalg.inverse_and_log_abs_det(W)
         c = jnp.exp(-logdet / n2)  # |det W|^(-1/2n): Byers' determinant scaling
         W_next = 0.5 * (c * W + W_inv / c)
         change = jnp.linalg.norm(W_next - W) / jnp.linalg.norm(W_next)
@@ -84,14 +85,14 @@ def _sign_iteration(H, max_iter, tol):
 
 def _is_stabilising(A, B, R, P) -> Array:
     """Whether A − BR⁻¹BᵀP is Hurwitz: by Lyapunov's theorem, iff the solution X of
-    A_cᵀX + XA_c + I = 0 is positive definite (symmetric eigenvalues only: GPU-safe)."""
-    Ac = A - B @ jnp.linalg.solve(R, B.T @ P)
+    A_cᵀX + XA_c + I = 0 is positive definite (elimination pivots: GPU-safe)."""
+    Ac = A - B @ small_linalg.solve(R, B.T @ P)
     X = solve_lyapunov(Ac, jnp.eye(A.shape[0], dtype=A.dtype))
-    return jnp.min(jnp.linalg.eigvalsh(X)) > 0
+    return small_linalg.is_positive_definite(X)
 
 
 def _kleinman_step(A, B, Q, R, P):
-    K = jnp.linalg.solve(R, B.T @ P)
+    K = small_linalg.solve(R, B.T @ P)
     Ac = A - B @ K
     return solve_lyapunov(Ac, Q + K.T @ R @ K)
 
@@ -99,13 +100,13 @@ def _kleinman_step(A, B, Q, R, P):
 def _solve(A, B, Q, R, max_iter, tol, refine_steps):
     n = A.shape[0]
     eye = jnp.eye(n, dtype=A.dtype)
-    G = B @ jnp.linalg.solve(R, B.T)
+    G = B @ small_linalg.solve(R, B.T)
     H = jnp.block([[A, -G], [-Q, -A.T]])
     W, iterations, settled = _sign_iteration(H, max_iter, tol)
     # Stable subspace: (W + I)[I; P] = 0, i.e. [W12; W22 + I] P = −[W11 + I; W21].
     lhs = jnp.concatenate([W[:n, n:], W[n:, n:] + eye])
     rhs = -jnp.concatenate([W[:n, :n] + eye, W[n:, :n]])
-    P = jnp.linalg.lstsq(lhs, rhs)[0]
+    P = small_linalg.lstsq(lhs, rhs)
     P = 0.5 * (P + P.T)
     for _ in range(refine_steps):
         P = _kleinman_step(A, B, Q, R, P)
@@ -123,7 +124,7 @@ def _care_jvp(max_iter, tol, refine_steps, primals, tangents):
     A, B, Q, R = primals
     dA, dB, dQ, dR = tangents
     P, iterations, settled = _care(A, B, Q, R, max_iter, tol, refine_steps)
-    R_inv_Bt = jnp.linalg.solve(R, B.T)
+    R_inv_Bt = small_linalg.solve(R, B.T)
     G = B @ R_inv_Bt
     dG = dB @ R_inv_Bt + R_inv_Bt.T @ dB.T - R_inv_Bt.T @ dR @ R_inv_Bt
     Ac = A - G @ P
@@ -160,4 +161,4 @@ def solve_care(A: Float[Array, "n n"], B: Float[Array, "n m"], Q: Float[Array, "
 def lqr_gain(A, B, Q, R, **kwargs) -> tuple[Float[Array, "m n"], CareSolution]:
     """Infinite-time LQR gain K = R⁻¹BᵀP (thesis eq. OPTIMAL_CNTRL) and the CARE solution."""
     sol = solve_care(A, B, Q, R, **kwargs)
-    return jnp.linalg.solve(jnp.asarray(R, dtype=jnp.float64), B.T @ sol.P), sol
+    return small_linalg.solve(jnp.asarray(R, dtype=jnp.float64), B.T @ sol.P), sol

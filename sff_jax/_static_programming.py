@@ -16,6 +16,7 @@ import equinox as eqx
 import jax
 import jax.numpy as jnp
 
+from . import _small_linalg as small_linalg
 from ._custom_types import Array, Float
 from ._status import Status
 
@@ -39,12 +40,12 @@ def closed_form_update(B: Float[Array, "N p m"], U: Float[Array, "N m"], dY: Flo
                        r_k: Array) -> tuple[Array, Array]:
     """One MPSP/G-MPSP update (thesis eq. MPSP_CNTRL) with R_k = r_k·I.
 
-    **Returns:** the new controls (N, m) and cond(A_λ).
+    **Returns:** the new controls (N, m) and cond₁(A_λ) (1-norm condition number).
     """
     A_lam = -jnp.einsum("kpm,kqm->pq", B, B) / r_k
     b_lam = jnp.einsum("kpm,km->p", B, U)
-    nu = jnp.linalg.solve(A_lam, dY - b_lam)
-    return jnp.einsum("kpm,p->km", B, nu) / r_k, jnp.linalg.cond(A_lam)
+    nu, cond = small_linalg.solve_and_cond1(A_lam, dY - b_lam)
+    return jnp.einsum("kpm,p->km", B, nu) / r_k, cond
 
 
 class IterationResult(eqx.Module):

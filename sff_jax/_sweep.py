@@ -188,7 +188,23 @@ def batch_solver(method: str, base: Scenario, *, model: str | None = None,
             raise SweepError(f"--max-iter does not apply to {method}")
         options["options"] = IterationOptions(max_iter=int(max_iter))
     fn = spec.function
-    return jax.jit(jax.vmap(lambda p: fn(p, **options))), options
+    return jax.jit(_over_devices(jax.vmap(lambda p: fn(p, **options)))), options
+
+
+def _mesh() -> jax.sharding.Mesh:
+    return jax.sharding.Mesh(np.array(jax.devices()), ("batch",))
+
+
+def _over_devices(batched):
+    """With several devices, run `batched` on each device's slice of the batch independently
+    (`shard_map` over the 1-D mesh: no cross-device traffic, each device's iteration loops
+    stop on their own), rather than leaving the partitioning of the solver to GSPMD.
+    `check_vma=False`: the solver has no collectives, and diffrax's loops do not carry the
+    varying-axis types."""
+    if len(jax.devices()) == 1:
+        return batched
+    spec = jax.sharding.PartitionSpec("batch")
+    return jax.shard_map(batched, mesh=_mesh(), in_specs=spec, out_specs=spec, check_vma=False)
 
 
 def solution_columns(sol: Solution) -> dict[str, np.ndarray]:
@@ -219,11 +235,9 @@ def _pad(tree, size: int):
 
 def _device_layout(tree):
     """Lay the batch axis over all devices (1-D mesh) when there are several."""
-    devices = jax.devices()
-    if len(devices) == 1:
+    if len(jax.devices()) == 1:
         return tree
-    mesh = jax.sharding.Mesh(np.array(devices), ("batch",))
-    sharding = jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec("batch"))
+    sharding = jax.sharding.NamedSharding(_mesh(), jax.sharding.PartitionSpec("batch"))
     return jax.device_put(tree, sharding)
 
 

@@ -133,8 +133,8 @@ def test_forced_four_device_cpu_run_equals_one_device(tmp_path):
 
 
 def test_bench_json_has_the_documented_fields(capsys):
-    assert main(["bench", "--methods", "mpsp,gmpsp", "--batch", "1", "--N", "50,100",
-                 "--repeats", "1", "--json"]) == 0
+    assert main(["bench", "--methods", "mpsp,gmpsp", "--batch", "1", "--N", "200,400",
+                 "--repeats", "3", "--json"]) == 0
     report = json.loads(capsys.readouterr().out)
     for key in ("device", "dtype", "versions", "cores", "results"):
         assert key in report
