@@ -28,6 +28,14 @@ from ._constants import MU_THESIS_KM3_S2 as MU_THESIS_KM3_S2
 from ._constants import R_EARTH_KM as R_EARTH_KM
 from ._fsdre import FiniteSDRE as FiniteSDRE
 from ._fsdre import finite_sdre as finite_sdre
+from ._grad_check import GradientCheck as GradientCheck
+from ._grad_check import check_gradient as check_gradient
+from ._grad_keys import GRAD_KEYS as GRAD_KEYS
+from ._grad_keys import params_with as params_with
+from ._grad_report import solve_gradient as solve_gradient
+from ._gradients import DifferentiableSolution as DifferentiableSolution
+from ._gradients import SolveConfig as SolveConfig
+from ._gradients import differentiable_solve as differentiable_solve
 from ._gravity import j2_acceleration as j2_acceleration
 from ._gravity import two_body_acceleration as two_body_acceleration
 from ._hill_models import differential_j2_acceleration as differential_j2_acceleration

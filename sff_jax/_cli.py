@@ -326,6 +326,47 @@ def _cmd_bench(args) -> int:
     return 0
 
 
+def _cmd_grad(args) -> int:
+    from ._grad_keys import check_keys
+    from ._grad_report import solve_gradient
+
+    scenario = _scenario_from_args(args)
+    keys = tuple(k.strip() for k in args.wrt.split(",") if k.strip())
+    if not keys:
+        raise UsageError("--wrt: give at least one scenario key, e.g. chief.e")
+    check_keys(keys)
+    if args.mode == "unrolled" and args.method not in ("mpsp", "gmpsp"):
+        raise UsageError("--mode unrolled applies to mpsp and gmpsp only")
+    if args.mode == "unrolled" and (args.iterations is None or args.iterations < 1):
+        raise UsageError("--mode unrolled needs --iterations K (K >= 1)")
+    if args.scheme and args.method != "mpsp":
+        raise UsageError(f"--scheme does not apply to {args.method}")
+    model = args.model or ("j2" if scenario.j2 else "kepler")
+    record = solve_gradient(scenario, args.method, args.of, keys, model=model,
+                            scheme=args.scheme or "rk4", mode=args.mode,
+                            iterations=args.iterations, max_iter=args.max_iter,
+                            check=args.check)
+    if args.json:
+        print(json.dumps(record, indent=2))
+        return 0
+    print(f"{args.method} on {scenario.name} ({model} model, {args.mode}): {args.of} = "
+          f"{record['value']:.10e}, status {record['status']}")
+    header = f"{'key':<26} {'gradient':>17}"
+    if args.check:
+        header += f" {'finite diff.':>17} {'rel. error':>10}"
+    print(header)
+    for k in keys:
+        line = f"{k:<26} {record['gradient'][k]:>17.9e}"
+        if args.check:
+            line += (f" {record['finite_difference'][k]:>17.9e}"
+                     f" {record['relative_error'][k]:>10.1e}")
+        print(line)
+    print(f"time: solve {record['solve_s'] * 1e3:.1f} ms, value+gradient "
+          f"{record['gradient_s'] * 1e3:.1f} ms ({record['gradient_over_solve']:.2f}x), "
+          f"compile {record['compile_s']:.1f} s")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The `sff-jax` argument parser."""
     parser = _Parser(prog="sff-jax", description="Differentiable satellite formation-flying "
@@ -418,6 +459,33 @@ def build_parser() -> argparse.ArgumentParser:
                    help="model every method runs on (default kepler)")
     p.add_argument("--json", action="store_true", help="print one JSON document")
     p.set_defaults(func=_cmd_bench)
+
+    from ._grad_keys import GRAD_KEYS
+    from ._grad_report import GRAD_SOLVE_METHODS, OUTPUTS
+
+    p = sub.add_parser("grad", help="gradient of a solve output w.r.t. scenario keys",
+                       description="Gradient of effort, delta-v or the truth-plant terminal "
+                       "error of a solve with respect to scenario-file keys (per the key's own "
+                       "unit), implicit at the converged optimum (MPSP/G-MPSP) or through the "
+                       "closed loop and the CARE (LQR/SDRE). Keys: " + ", ".join(GRAD_KEYS))
+    p.add_argument("--method", required=True, choices=GRAD_SOLVE_METHODS)
+    _add_scenario_args(p)
+    p.add_argument("--of", required=True, choices=OUTPUTS)
+    p.add_argument("--wrt", required=True, metavar="KEY[,KEY...]",
+                   help="comma-separated scenario keys, e.g. chief.e,deputy.final.rho_km")
+    p.add_argument("--model", choices=list(MODELS), default=None,
+                   help="model the method optimises on (default j2 with J2 on, else kepler)")
+    p.add_argument("--scheme", choices=("euler", "rk4"), default=None,
+                   help="MPSP discrete map (default rk4)")
+    p.add_argument("--max-iter", type=int, default=None, help="MPSP/G-MPSP iteration limit")
+    p.add_argument("--mode", choices=("implicit", "unrolled"), default="implicit",
+                   help="implicit (KKT at the optimum, default) or unrolled (--iterations K)")
+    p.add_argument("--iterations", type=int, default=None,
+                   help="updates to differentiate through with --mode unrolled")
+    p.add_argument("--check", action="store_true",
+                   help="also central finite differences and the relative error per key")
+    p.add_argument("--json", action="store_true", help="print one JSON document")
+    p.set_defaults(func=_cmd_grad)
     return parser
 
 

@@ -33,7 +33,7 @@ class GradientCheck:
 
 
 def check_gradient(f, x, gradient=None, *, rel_step: float = 1e-4, scale=None,
-                   vectorized: bool = True) -> GradientCheck:
+                   vectorized: bool = True, evaluate=None) -> GradientCheck:
     """Compare the gradient of the scalar `f` at `x` (shape (k,)) with central differences.
 
     Step per parameter: h_i = rel_step · max(|x_i|, scale_i) (`scale` defaults to 1 for
@@ -42,6 +42,8 @@ def check_gradient(f, x, gradient=None, *, rel_step: float = 1e-4, scale=None,
     them for smooth f evaluated to ~1e-14, as converged float64 solves are. `gradient`
     defaults to `jax.grad(f)(x)`. `vectorized=True` evaluates all 2k perturbed points as one
     `jax.vmap(f)` call (one compile); False calls f point by point (any Python f).
+    `evaluate(points (M, k)) -> (M,)` replaces both (e.g. one jitted evaluator reused across
+    checks, so that it compiles once).
     """
     x = jnp.asarray(x, dtype=jnp.float64)
     if x.ndim != 1:
@@ -51,14 +53,14 @@ def check_gradient(f, x, gradient=None, *, rel_step: float = 1e-4, scale=None,
     h = rel_step * jnp.maximum(jnp.abs(x), s)
     if gradient is None:
         gradient = jax.jit(jax.grad(f))(x)
-    points = jnp.concatenate([x + jnp.diag(h), x - jnp.diag(h)])  # (2k, k)
-    if vectorized:
-        values = np.asarray(jax.jit(jax.vmap(f))(points))
-    else:
-        values = np.array([float(f(p)) for p in points])
+    points = jnp.concatenate([x[None], x + jnp.diag(h), x - jnp.diag(h)])  # (2k + 1, k)
+    if evaluate is None:
+        evaluate = (jax.jit(jax.vmap(f)) if vectorized
+                    else (lambda pts: np.array([float(f(p)) for p in pts])))
+    values = np.asarray(evaluate(points), dtype=np.float64)
+    f0, values = float(values[0]), values[1:]
     fd = (values[:k] - values[k:]) / (2 * np.asarray(h))
     g = np.asarray(gradient, dtype=np.float64)
-    f0 = float(f(x))
     floor = FLOOR * abs(f0) / np.asarray(jnp.maximum(jnp.abs(x), s))
     denom = np.maximum(np.maximum(np.abs(g), np.abs(fd)), floor)
     rel = np.abs(g - fd) / np.where(denom > 0, denom, 1.0)

@@ -96,14 +96,16 @@ def _setter(scenario: Scenario, key: str) -> Callable:
 
 
 def params_with(scenario: Scenario, keys: tuple[str, ...]) -> Callable:
-    """`f(x) -> ScenarioParams`: the scenario with `keys` set to the entries of the array x
-    (traceable: differentiate through it). `f(base_values)` equals `scenario.params()`."""
+    """`build(x, base=None) -> ScenarioParams`: the scenario with `keys` set to the entries of
+    the array x (traceable: differentiate through it); `build(base_values)` equals
+    `scenario.params()`. `base` replaces the scenario's own params (e.g. a traced batch of
+    scenarios with the same `[plant]` layout, to share one compiled function)."""
     check_keys(keys)
-    base = scenario.params()
+    own = scenario.params()
     setters = [_setter(scenario, k) for k in keys]
 
-    def build(x) -> ScenarioParams:
-        p = base
+    def build(x, base: ScenarioParams | None = None) -> ScenarioParams:
+        p = own if base is None else base
         for i, set_ in enumerate(setters):
             p = set_(p, jnp.asarray(x[i], dtype=jnp.float64))
         return p

@@ -1,0 +1,162 @@
+"""Differentiable solves: implicit (KKT) and unrolled gradients against central finite
+differences of the solver itself (an independent evaluation: no derivative code involved)."""
+
+import dataclasses
+import json
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from jax.test_util import check_grads
+
+import sff_jax as sj
+from sff_jax._cli import main
+from sff_jax._grad_keys import base_value
+
+KEYS = tuple(k for k in sj.GRAD_KEYS if k not in ("transfer.dt_s", "weights.q", "weights.r"))
+"""Every parameter of the issue but the weight: chief a, e, i, (Ω, ω,) ν₀; both relative
+orbits; t_f; μ; J2 (t_f covers Δt at fixed N; q only shapes the LQR guess)."""
+
+
+def _own(e: float, a_km: float, rho_f: float, theta_f: float) -> sj.Scenario:
+    base = sj.PRESETS["thesis-mpsp-ecc"]
+    return base.replace(
+        chief=dataclasses.replace(base.chief, a_km=a_km, e=e, i_deg=30.0),
+        final=dataclasses.replace(base.final, rho_km=rho_f, theta_deg=theta_f),
+        name=f"own-e{e}")
+
+
+def _effort(config, build):
+    return lambda x, base: sj.differentiable_solve(build(x, base), config, truth=False).effort
+
+
+@pytest.mark.parametrize("group", ["kepler", "j2"])
+def test_implicit_gradients_match_finite_differences(group):
+    """All keys, MPSP-RK4: thesis-mpsp-ecc and two own e >= 0.3 scenarios on the Kepler model
+    (one compiled, vmapped gradient for the three), thesis-mpsp-j2 on the J2 model."""
+    if group == "kepler":
+        scenarios = [sj.PRESETS["thesis-mpsp-ecc"], _own(0.3, 15000.0, 20.0, 30.0),
+                     _own(0.5, 20000.0, 60.0, 120.0)]
+    else:
+        scenarios = [sj.PRESETS["thesis-mpsp-j2"]]
+    config = sj.SolveConfig(model=group)
+    build = sj.params_with(scenarios[0], KEYS)
+    f = _effort(config, build)
+    bases = jax.tree.map(lambda *v: jnp.stack(v), *[s.params() for s in scenarios])
+    xs = jnp.array([[base_value(s, k) for k in KEYS] for s in scenarios])
+    grads = jax.jit(jax.vmap(jax.grad(f)))(xs, bases)
+    values = jax.jit(jax.vmap(f, in_axes=(0, None)))  # one compile for every scenario
+    for j, scenario in enumerate(scenarios):
+        base_j = jax.tree.map(lambda leaf, j=j: leaf[j], bases)
+        check = sj.check_gradient(None, xs[j], grads[j],
+                                  evaluate=lambda pts, b=base_j: values(pts, b))
+        worst = int(np.argmax(check.relative_error))
+        assert check.max_relative_error <= 1e-5, (scenario.name, KEYS[worst], check)
+        # the in-plane derivatives are not all trivially zero: most keys move the effort
+        assert np.sum(np.abs(check.gradient) > 0) >= 15
+    # R = r·I: the minimum-norm optimum does not depend on the scale r, so its derivative is
+    # zero (a finite difference sees only the guess-dependent rounding of the converged
+    # solve, ~1e-13 of the effort); the implicit one is zero to rounding.
+    build_r = sj.params_with(scenarios[0], ("weights.r",))
+    f_r = _effort(config, build_r)
+    for j, scenario in enumerate(scenarios):
+        base_j = jax.tree.map(lambda leaf, j=j: leaf[j], bases)
+        r = jnp.array([scenario.r_weight])
+        g_r = jax.jit(jax.grad(f_r))(r, base_j)
+        assert abs(float(g_r[0])) * scenario.r_weight <= 1e-12 * float(f_r(r, base_j))
+
+
+def test_euler_map_and_gmpsp_gradients_match_finite_differences():
+    scenario = _own(0.3, 15000.0, 20.0, 30.0)
+    keys = ("chief.e", "chief.nu0_deg", "deputy.final.rho_km", "transfer.tf_s",
+            "model.mu_km3_s2")
+    x = jnp.array([base_value(scenario, k) for k in keys])
+    base = scenario.params()
+    for config, n_keys in ((sj.SolveConfig(model="kepler", scheme="euler"), 5),
+                           (sj.SolveConfig(method="gmpsp", model="kepler"), 2)):
+        f = _effort(config, sj.params_with(scenario, keys[:n_keys]))
+        check = sj.check_gradient(lambda x, f=f: f(x, base), x[:n_keys])
+        assert check.max_relative_error <= 1e-5, (config, check)
+
+
+def test_unrolled_gradient_equals_implicit_at_convergence():
+    scenario = sj.PRESETS["thesis-mpsp-ecc"]
+    keys = ("chief.e", "deputy.initial.theta_deg", "deputy.final.rho_km", "transfer.tf_s")
+    build = sj.params_with(scenario, keys)
+    x = jnp.array([base_value(scenario, k) for k in keys])
+    config = sj.SolveConfig(model="kepler")
+
+    def effort(x, mode, iterations=None):
+        return sj.differentiable_solve(build(x), config, mode=mode, iterations=iterations,
+                                       truth=False).effort
+
+    def unrolled(x):
+        sol = sj.differentiable_solve(build(x), config, mode="unrolled", iterations=6,
+                                      truth=False)
+        return sol.effort, sol.status
+
+    implicit = jax.jit(jax.grad(lambda x: effort(x, "implicit")))(x)
+    (_, status), grad = jax.jit(jax.value_and_grad(unrolled, has_aux=True))(x)
+    assert int(status) == sj.Status.CONVERGED  # 6 updates: converged (the solve takes 4)
+    np.testing.assert_allclose(grad, implicit, rtol=1e-7)
+
+
+def test_non_converged_gradient_is_nan_with_status():
+    scenario = sj.PRESETS["thesis-mpsp-ecc"]
+    build = sj.params_with(scenario, ("chief.e",))
+    config = sj.SolveConfig(model="kepler", max_iter=1)
+    x = jnp.array([scenario.chief.e])
+
+    def out(x):
+        sol = sj.differentiable_solve(build(x), config, truth=False)
+        return sol.effort, sol.status
+
+    (value, status), grad = jax.jit(jax.value_and_grad(out, has_aux=True))(x)
+    assert int(status) == sj.Status.MAX_ITERATIONS and np.isfinite(value)
+    assert np.all(np.isnan(grad))
+    with pytest.raises(Exception, match="did not converge"):
+        jax.block_until_ready(jax.jit(lambda x: sj.differentiable_solve(
+            build(x), config, truth=False, throw=True).effort)(x))
+
+
+@pytest.mark.parametrize("name", ["hcw", "kepler", "j2", "truth"])
+def test_models_pass_check_grads(name):
+    scenario = sj.PRESETS["thesis-mpsp-j2"]
+    model = sj.MODELS[name]
+    params = scenario.params().dynamics
+    X = model.initial_state(sj.initial_state(scenario.params()), params)
+    U = jnp.array([1e-6, -2e-6, 5e-7])
+    chief = model.chief(jnp.asarray(300.0), params)
+    check_grads(lambda X, U: model.field(chief, X, U, params), (X, U), order=1,
+                modes=("fwd", "rev"), eps=1e-3, atol=1e-9, rtol=1e-6)
+
+
+def test_check_gradient_helper_flags_a_wrong_gradient():
+    def f(x):
+        return jnp.sin(x[0]) * jnp.exp(x[1]) + x[2] ** 2
+
+    x = jnp.array([0.3, -1.2, 2.0])
+    good = sj.check_gradient(f, x)
+    assert good.max_relative_error < 1e-7
+    wrong = sj.check_gradient(f, x, jax.grad(f)(x) * jnp.array([1.0, 1.0 + 1e-4, 1.0]))
+    assert 5e-5 < wrong.relative_error[1] < 2e-4 and wrong.relative_error[0] < 1e-7
+
+
+def test_grad_cli_lqr_json_with_check(capsys):
+    """The CLI record, here for LQR (reverse mode through the closed loop and the CARE)."""
+    assert main(["grad", "--method", "lqr", "--scenario", "thesis-mpsp-ecc", "--of", "effort",
+                 "--wrt", "chief.e,weights.r,deputy.final.rho_km", "--check", "--json"]) == 0
+    record = json.loads(capsys.readouterr().out)
+    assert record["converged"] and record["of"] == "effort"
+    for key in ("chief.e", "weights.r", "deputy.final.rho_km"):
+        assert np.isfinite(record["gradient"][key])
+        assert record["relative_error"][key] <= 1e-5
+    assert record["gradient_s"] > 0 and record["solve_s"] > 0
+
+
+def test_grad_cli_rejects_bad_keys_before_compute(capsys):
+    assert main(["grad", "--method", "mpsp", "--of", "effort", "--wrt", "chief.q"]) == 2
+    assert "chief.q" in capsys.readouterr().err
+    assert main(["grad", "--method", "mpsp", "--of", "effort", "--wrt", "chief.e",
+                 "--mode", "unrolled"]) == 2
