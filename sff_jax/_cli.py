@@ -349,7 +349,7 @@ def _cmd_grad(args) -> int:
     if args.json:
         print(json.dumps(record, indent=2))
         return 0
-    print(f"{args.method} on {scenario.name} ({model} model, {args.mode}): {args.of} = "
+    print(f"{args.method} on {scenario.name} ({model} model, {record['mode']}): {args.of} = "
           f"{record['value']:.10e}, status {record['status']}")
     header = f"{'key':<26} {'gradient':>17}"
     if args.check:

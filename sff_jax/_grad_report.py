@@ -84,7 +84,8 @@ def solve_gradient(scenario: Scenario, method: str = "mpsp", of: str = "effort",
     compile_s = time.perf_counter() - t0
     _, status = jax.block_until_ready(solve_only(x))
     record = {
-        "method": method, "scenario": scenario.name, "of": of, "model": model, "mode": mode,
+        "method": method, "scenario": scenario.name, "of": of, "model": model,
+        "mode": mode if method in ("mpsp", "gmpsp") else "closed-loop",
         "value": float(value), "status": Status(int(status)).label,
         "converged": int(status) == Status.CONVERGED,
         "gradient": _by_key(keys, grad),
