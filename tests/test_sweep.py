@@ -146,6 +146,6 @@ def test_bench_json_has_the_documented_fields(capsys):
         assert row["solve_s_median"] > 0
         if row["method"] in ("mpsp", "gmpsp"):
             assert row["iteration_s_median"] > 0 and row["terminal_error_max"] <= 1e-9
-    assert {(h["batch"], h["N"]) for h in report["gmpsp_over_mpsp"]} == {(1, 50), (1, 100)}
+    assert {(h["batch"], h["N"]) for h in report["gmpsp_over_mpsp"]} == {(1, 200), (1, 400)}
     assert any(s["method"] == "mpsp" for s in report["scaling"])
     assert main(["bench", "--batch", "0"]) == 2
