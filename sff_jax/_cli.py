@@ -32,11 +32,13 @@ def _add_scenario_args(parser: argparse.ArgumentParser) -> None:
     group.add_argument("--scenario-file", metavar="FILE.toml", help="scenario file (SPEC §9)")
 
 
-def _add_solver_args(parser: argparse.ArgumentParser) -> None:
-    """The per-method options shared by `solve` and `sweep`."""
+def _add_solver_args(parser: argparse.ArgumentParser,
+                     model_default: str = "the most accurate one, truth; j2 or kepler for "
+                     "ipopt") -> None:
+    """The per-method options shared by `solve`, `sweep` and `grad`."""
     parser.add_argument("--model", choices=list(MODELS), default=None,
                         help="model the method optimises on / the closed loop runs on "
-                        "(default: the most accurate one, truth; j2 or kepler for ipopt)")
+                        f"(default: {model_default})")
     parser.add_argument("--scheme", choices=("euler", "rk4"), default=None,
                         help="MPSP discrete map (default rk4; euler is the thesis')")
     parser.add_argument("--max-iter", type=int, default=None,
@@ -341,11 +343,13 @@ def _cmd_grad(args) -> int:
         raise UsageError("--mode unrolled needs --iterations K (K >= 1)")
     if args.scheme and args.method != "mpsp":
         raise UsageError(f"--scheme does not apply to {args.method}")
+    if (args.guess or args.max_iter) and args.method not in ("mpsp", "gmpsp"):
+        raise UsageError(f"--guess and --max-iter do not apply to {args.method}")
     model = args.model or ("j2" if scenario.j2 else "kepler")
     record = solve_gradient(scenario, args.method, args.of, keys, model=model,
                             scheme=args.scheme or "rk4", mode=args.mode,
                             iterations=args.iterations, max_iter=args.max_iter,
-                            check=args.check)
+                            guess=args.guess or "lqr", check=args.check)
     if args.json:
         print(json.dumps(record, indent=2))
         return 0
@@ -473,11 +477,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--of", required=True, choices=OUTPUTS)
     p.add_argument("--wrt", required=True, metavar="KEY[,KEY...]",
                    help="comma-separated scenario keys, e.g. chief.e,deputy.final.rho_km")
-    p.add_argument("--model", choices=list(MODELS), default=None,
-                   help="model the method optimises on (default j2 with J2 on, else kepler)")
-    p.add_argument("--scheme", choices=("euler", "rk4"), default=None,
-                   help="MPSP discrete map (default rk4)")
-    p.add_argument("--max-iter", type=int, default=None, help="MPSP/G-MPSP iteration limit")
+    _add_solver_args(p, model_default="j2 with J2 on, else kepler")
     p.add_argument("--mode", choices=("implicit", "unrolled"), default="implicit",
                    help="implicit (KKT at the optimum, default) or unrolled (--iterations K)")
     p.add_argument("--iterations", type=int, default=None,

@@ -22,7 +22,8 @@ GRAD_SOLVE_METHODS = ("mpsp", "gmpsp", "lqr", "sdre")
 
 def output_function(scenario: Scenario, method: str, of: str, keys: tuple[str, ...], *,
                     model: str, scheme: str = "rk4", mode: str = "implicit",
-                    iterations: int | None = None, max_iter: int | None = None):
+                    iterations: int | None = None, max_iter: int | None = None,
+                    guess: str = "lqr"):
     """`f(x) -> (output, status)` with x the values of `keys` (scenario units).
 
     MPSP/G-MPSP: `differentiable_solve` (implicit or unrolled). LQR/SDRE: reverse mode through
@@ -35,7 +36,8 @@ def output_function(scenario: Scenario, method: str, of: str, keys: tuple[str, .
                          f"{', '.join(GRAD_SOLVE_METHODS)}")
     build = params_with(scenario, keys)
     if method in ("mpsp", "gmpsp"):
-        config = SolveConfig(method=method, model=model, scheme=scheme, max_iter=max_iter)
+        config = SolveConfig(method=method, model=model, scheme=scheme, guess=guess,
+                             max_iter=max_iter)
 
         def f(x):
             sol = differentiable_solve(build(x), config, mode=mode, iterations=iterations,
@@ -68,14 +70,15 @@ def _median_time(fn, x, repeats: int = 3) -> float:
 def solve_gradient(scenario: Scenario, method: str = "mpsp", of: str = "effort",
                    wrt: tuple[str, ...] = ("chief.e",), *, model: str = "kepler",
                    scheme: str = "rk4", mode: str = "implicit", iterations: int | None = None,
-                   max_iter: int | None = None, check: bool = False, timing: bool = True) -> dict:
+                   max_iter: int | None = None, guess: str = "lqr", check: bool = False,
+                   timing: bool = True) -> dict:
     """The gradient of `of` with respect to the keys `wrt`, as the `sff-jax grad --json` record:
     `value`, `status`, `gradient {key: value}`; with `check`, `finite_difference` and
     `relative_error` (see `check_gradient`); with `timing`, `solve_s` and `gradient_s` (median
     of 3 compiled calls, compile apart in `compile_s`) and their ratio."""
     keys = tuple(wrt)
     f = output_function(scenario, method, of, keys, model=model, scheme=scheme, mode=mode,
-                        iterations=iterations, max_iter=max_iter)
+                        iterations=iterations, max_iter=max_iter, guess=guess)
     x = jnp.array([base_value(scenario, k) for k in keys])
     value_and_grad = jax.jit(jax.value_and_grad(lambda x: f(x)[0]))
     solve_only = jax.jit(f)
