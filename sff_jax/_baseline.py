@@ -44,14 +44,17 @@ def solve_lqr(params: ScenarioParams, *, model: str = "truth") -> Solution:
 
 @eqx.filter_jit
 def solve_sdre(params: ScenarioParams, *, sdc: int = 1, model: str = "truth",
-               feedforward: bool = True, settle_tol_km: float | None = None) -> Solution:
+               feedforward: bool = True, settle_tol_km: float | None = None,
+               design: str = "nominal") -> Solution:
     """Infinite-time SDRE tracking (thesis chapter 5.1), CARE re-solved every step, closed
-    loop on `model` over the scenario's N steps.
+    loop on `model` over the scenario's N steps. `design="plant"` gives the SDC model the
+    real plant's chief (full model knowledge, as the SDRE of thesis chapter 8; still no J2 in
+    the SDC matrix).
 
     `info`: `settling_time_s` (first time after which the position tracking error stays within
     `settle_tol_km`, default 1% of the final ρ; +inf if never), `care_max_residual`.
     """
-    controller = sdre_tracker(params, sdc=sdc, feedforward=feedforward)
+    controller = sdre_tracker(params, sdc=sdc, feedforward=feedforward, design=design)
     traj, record, status = _run(controller, SDRETracker.initial_state(), params, model,
                                 params.n_steps)
     tol = 0.01 * params.final.rho if settle_tol_km is None else settle_tol_km

@@ -47,6 +47,17 @@ def _add_solver_args(parser: argparse.ArgumentParser,
                         help="MPSP/G-MPSP initial control history (default lqr)")
 
 
+def _add_controller_args(parser: argparse.ArgumentParser) -> None:
+    """The chapter-8 comparison's options, shared by `solve` and `sweep`."""
+    parser.add_argument("--design", choices=("nominal", "plant"), default=None,
+                        help="sdre: SDC model on the scenario's design chief (nominal, "
+                        "default) or on the real plant's chief (plant: full model knowledge)")
+    parser.add_argument("--posing", choices=("cancel", "thesis"), default=None,
+                        help="lqr-nn: NN1's costate target counts control from the "
+                        "disturbance-cancelling control (cancel, default) or is the thesis' "
+                        "printed Hamiltonian (thesis)")
+
+
 def _scenario_from_args(args) -> Scenario:
     if args.scenario_file:
         return load_scenario(args.scenario_file)
@@ -132,6 +143,8 @@ def _cmd_solve(args) -> int:
     model = args.model or default_model(args.method, scenario)
     options = {"model": model}
     for flag, key, applies in (("--sdc", "sdc", "sdre and fsdre"),
+                               ("--design", "design", "sdre"),
+                               ("--posing", "posing", "lqr-nn"),
                                ("--scheme", "scheme", "mpsp"),
                                ("--guess", "guess", "mpsp and gmpsp")):
         value = getattr(args, key)
@@ -173,9 +186,12 @@ def _cmd_solve(args) -> int:
         "n_steps": scenario.n_steps, "dt_s": scenario.dt_s,
         "info": {k: float(v) for k, v in sol.info.items()},
     }
-    for key in ("sdc", "scheme", "guess"):
+    for key in ("sdc", "design", "posing", "scheme", "guess"):
         if key in options:
             record[key] = options[key]
+    if args.method == "lqr-nn":
+        record["identified_disturbance_error"] = record["info"][
+            "identified_disturbance_error_after_warmup"]
     if args.method == "mpsp":
         record.setdefault("scheme", "rk4")
     rows = history_rows(sol)
@@ -259,6 +275,8 @@ def _cmd_sweep(args) -> int:
     from ._sweep import AXES, SweepError, read_sweep, run_sweep, summary, sweep_table
 
     scenario = _scenario_from_args(args)
+    if args.success_km is not None and not args.success_km > 0:
+        raise UsageError(f"--success-km {args.success_km}: must be > 0")
     axes = {name: getattr(args, name) for name in AXES if getattr(args, name) is not None}
     try:
         table = sweep_table(axes, j2=args.j2, samples=args.samples, seed=args.seed)
@@ -271,11 +289,11 @@ def _cmd_sweep(args) -> int:
         run_sweep(scenario, table, args.out, method=args.method, chunk=args.chunk,
                   resume=args.resume, metadata=meta, progress=not args.quiet,
                   model=args.model, scheme=args.scheme, guess=args.guess,
-                  max_iter=args.max_iter)
+                  max_iter=args.max_iter, design=args.design, posing=args.posing)
         df = read_sweep(args.out)
     except SweepError as err:
         raise UsageError(str(err)) from None
-    stats = summary(df)
+    stats = summary(df, args.success_km)
     if args.csv:
         df.to_csv(os.path.join(args.out, "results.csv"), index=False)
     figures = []
@@ -287,8 +305,10 @@ def _cmd_sweep(args) -> int:
         print(json.dumps({"method": args.method, "out": args.out, "summary": stats,
                           "figures": figures}, indent=2))
         return 0
-    print(f"{args.method}: {stats['converged']}/{stats['scenarios']} converged "
-          f"({100 * stats['success_rate']:.1f} %), results in {args.out}")
+    print(f"{args.method}: {stats['converged']}/{stats['scenarios']} converged", end="")
+    if "tolerance_km" in stats:
+        print(f", {stats['within_tolerance']} within {stats['tolerance_km']:g} km", end="")
+    print(f" (success {100 * stats['success_rate']:.1f} %), results in {args.out}")
     print(f"{'quantity':<26} {'5 %':>12} {'median':>12} {'95 %':>12}")
     for key, label in (("rho_error_pct", "%rho_e"), ("effort", "effort [km2/s3]"),
                        ("delta_v_km_s", "delta-v [km/s]"),
@@ -404,6 +424,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--sdc", type=int, choices=(1, 2), default=None,
                    help="SDC factorisation for sdre/fsdre: 1 (eccentric, default) or 2 "
                    "(circular)")
+    _add_controller_args(p)
     p.add_argument("--controls-out", metavar="FILE.csv",
                    help="write the control history (t_s,ux,uy,uz; km/s^2, Hill frame)")
     p.add_argument("--json", action="store_true", help="print one JSON document")
@@ -430,17 +451,25 @@ def build_parser() -> argparse.ArgumentParser:
     _add_scenario_args(p)
     p.add_argument("--out", required=True, metavar="DIR", help="output directory")
     _add_solver_args(p)
+    _add_controller_args(p)
     p.add_argument("--e", metavar="SPEC", help="chief eccentricity")
     p.add_argument("--rho-f", dest="rho_f", metavar="SPEC", help="final rho [km]")
     p.add_argument("--theta0", metavar="SPEC", help="initial relative-orbit phase [deg]")
     p.add_argument("--a-km", dest="a_km", metavar="SPEC", help="chief semi-major axis [km]")
     p.add_argument("--i-deg", dest="i_deg", metavar="SPEC", help="chief inclination [deg]")
     p.add_argument("--theta-f", dest="theta_f", metavar="SPEC", help="final phase [deg]")
-    p.add_argument("--j2", choices=("on", "off", "both"), default=None)
+    p.add_argument("--plant-a", dest="plant_a", metavar="SPEC",
+                   help="real plant's chief semi-major axis [km] (model uncertainty)")
+    p.add_argument("--plant-e", dest="plant_e", metavar="SPEC",
+                   help="real plant's chief eccentricity (model uncertainty)")
+    p.add_argument("--j2", choices=("on", "off", "both"), default=None,
+                   help="J2 on, off or both (doubles the rows); sets the plant's J2 too")
     p.add_argument("--samples", type=int, default=None, help="Monte-Carlo sample count")
     p.add_argument("--seed", type=int, default=0, help="Monte-Carlo seed (default 0)")
     p.add_argument("--chunk", type=int, default=256, help="scenarios per compiled call")
     p.add_argument("--resume", action="store_true", help="continue a killed sweep in --out")
+    p.add_argument("--success-km", dest="success_km", type=float, default=None,
+                   help="success also needs truth terminal position error <= this [km]")
     p.add_argument("--csv", action="store_true", help="also write results.csv")
     p.add_argument("--plot", action="store_true", help="write figures into --out")
     p.add_argument("--distributed", action="store_true",

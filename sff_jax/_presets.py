@@ -57,6 +57,12 @@ def _build() -> dict[str, Scenario]:
                 "surface, allowed here as in the thesis)",
                 j2=True, plant=PlantOverride(a_km=11114.51658, e=0.5, j2=True),
                 allow_subsurface_perigee=True),
+        _thesis("lqrnn-physical", _chief(10000.0, 0.0), half, five, 4000.0,
+                "like thesis-lqrnn with a chief above the Earth's surface: controller model "
+                "circular a = 10000 km, plant a = 11114.51658 km (the thesis' 10% error), "
+                "e = 0.05, J2 on; t_f = 4000 s so that the LQR's own transient (2.6 m at "
+                "2000 s) has decayed and the terminal error measures the model error",
+                j2=True, plant=PlantOverride(a_km=11114.51658, e=0.05, j2=True)),
     ]
     return {s.name: s for s in presets}
 

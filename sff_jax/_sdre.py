@@ -53,10 +53,21 @@ class SDRETracker(eqx.Module):
                          max_residual=jnp.zeros(()))
 
 
-def sdre_tracker(params: ScenarioParams, sdc: int = 1, feedforward: bool = True) -> SDRETracker:
-    """The chapter-5.1 controller on the design chief with Q = q·I₆, R = r·I₃."""
+DESIGNS = ("nominal", "plant")
+"""What the SDRE's SDC model knows: the scenario's design chief, or the real plant's chief
+(full model knowledge, the chapter-8 comparison)."""
+
+
+def sdre_tracker(params: ScenarioParams, sdc: int = 1, feedforward: bool = True,
+                 design: str = "nominal") -> SDRETracker:
+    """The chapter-5.1 controller with Q = q·I₆, R = r·I₃, its SDC model on the design chief
+    (`design="nominal"`) or on the real plant's chief (`"plant"`). The tracked orbit is the
+    scenario's either way (the design chief's mean motion, SPEC §5)."""
+    if design not in DESIGNS:
+        raise ValueError(f"design {design!r}: choose one of {', '.join(DESIGNS)}")
     Q, R = weight_matrices(params)
-    return SDRETracker(dynamics=params.dynamics, target=tracking_target(params), Q=Q, R=R,
+    dynamics = params.plant if design == "plant" else params.dynamics
+    return SDRETracker(dynamics=dynamics, target=tracking_target(params), Q=Q, R=R,
                        sdc=sdc, feedforward=feedforward)
 
 

@@ -8,6 +8,7 @@ import numpy as np
 
 from ._baseline import solve_fsdre, solve_lqr, solve_sdre
 from ._gmpsp import solve_gmpsp
+from ._lqr_nn import solve_lqr_nn
 from ._mpsp import solve_mpsp
 from ._scenario import Scenario
 from ._solution import Solution, score
@@ -40,7 +41,7 @@ class MethodSpec:
 
 METHODS: dict[str, MethodSpec] = {m.name: m for m in (
     MethodSpec("lqr", solve_lqr, ("model",), "infinite-time LQR tracking on HCW (ch. 4)"),
-    MethodSpec("sdre", solve_sdre, ("model", "sdc"),
+    MethodSpec("sdre", solve_sdre, ("model", "sdc", "design"),
                "infinite-time SDRE tracking, CARE every step (ch. 5.1)"),
     MethodSpec("fsdre", solve_fsdre, ("model", "sdc"),
                "finite-time SDRE, hard terminal constraint (ch. 5.2)"),
@@ -48,6 +49,8 @@ METHODS: dict[str, MethodSpec] = {m.name: m for m in (
                "MPSP on a discrete map, Euler or RK4 (ch. 6)"),
     MethodSpec("gmpsp", solve_gmpsp, ("model", "guess", "options"),
                "G-MPSP, diffrax plant and vjp adjoint (ch. 7)"),
+    MethodSpec("lqr-nn", solve_lqr_nn, ("model", "posing"),
+               "nominal LQR + online NN identifier and costate networks (ch. 8)"),
     MethodSpec("ipopt", _ipopt_solution, ("model",),
                "CasADi + IPOPT on the RK4-discretised problem (reference peer)", jitted=False),
 )}

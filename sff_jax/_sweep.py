@@ -30,7 +30,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from ._environment import environment
-from ._scenario import Scenario, ScenarioError
+from ._scenario import PlantOverride, Scenario, ScenarioError
 from ._solution import Solution
 from ._solve import METHODS, default_model
 from ._static_programming import IterationOptions
@@ -45,7 +45,7 @@ class SweepError(ValueError):
 @dataclasses.dataclass(frozen=True)
 class AxisSpec:
     """One sweep axis: its column name, unit, and the scenario field it sets (`section` is
-    the `Scenario` attribute: chief, initial or final)."""
+    the `Scenario` attribute: chief, initial, final or plant)."""
 
     name: str
     column: str
@@ -61,8 +61,11 @@ AXES: dict[str, AxisSpec] = {a.name: a for a in (
     AxisSpec("a_km", "a_km", "km", "chief", "a_km"),
     AxisSpec("i_deg", "i_deg", "deg", "chief", "i_deg"),
     AxisSpec("theta_f", "theta_f_deg", "deg", "final", "theta_deg"),
+    AxisSpec("plant_a", "plant_a_km", "km", "plant", "a_km"),
+    AxisSpec("plant_e", "plant_e", "", "plant", "e"),
 )}
-"""Continuous axes (CLI `--e`, `--rho-f`, …): final ρ, initial/final phase θ, chief a, e, i."""
+"""Continuous axes (CLI `--e`, `--rho-f`, …): final ρ, initial/final phase θ, chief a, e, i,
+and the real plant's chief a and e (the `[plant]` section: model uncertainty, chapter 8)."""
 
 _NUM = r"[-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?"
 _GRID = re.compile(rf"^\s*({_NUM})\s*:\s*({_NUM})\s*:\s*(\d+)\s*$")
@@ -144,10 +147,13 @@ def table_scenarios(base: Scenario, table: dict[str, np.ndarray]) -> list[Scenar
             if column in by_column:
                 axis = by_column[column]
                 changes.setdefault(axis.section, {})[axis.field] = float(values[k])
-        top = {section: dataclasses.replace(getattr(base, section), **fields)
+        top = {section: dataclasses.replace(getattr(base, section) or PlantOverride(), **fields)
                for section, fields in changes.items()}
-        if "j2" in table:
+        if "j2" in table:  # J2 on/off is the world's: the design model's and the plant's
             top["j2"] = bool(table["j2"][k])
+            if base.plant is not None or "plant" in top:
+                top["plant"] = dataclasses.replace(top.get("plant", base.plant),
+                                                   j2=bool(table["j2"][k]))
         try:  # all of a row's changes at once: validated as one scenario
             s = base.replace(**top)
         except ScenarioError as err:
@@ -170,7 +176,8 @@ def stack_params(scenarios: list[Scenario]):
 
 def batch_solver(method: str, base: Scenario, *, model: str | None = None,
                  scheme: str | None = None, guess: str | None = None,
-                 max_iter: int | None = None, sdc: int | None = None):
+                 max_iter: int | None = None, sdc: int | None = None,
+                 design: str | None = None, posing: str | None = None):
     """`jit(vmap(solve))` of `method` with its options: one compiled function for every chunk
     of the sweep (same chunk size and grid)."""
     if method not in METHODS or not METHODS[method].jitted:
@@ -178,7 +185,8 @@ def batch_solver(method: str, base: Scenario, *, model: str | None = None,
         raise SweepError(f"--method {method}: a sweep runs one of {', '.join(jax_methods)}")
     spec = METHODS[method]
     options = {"model": model or default_model(method, base)}
-    for key, value in (("scheme", scheme), ("guess", guess), ("sdc", sdc)):
+    for key, value in (("scheme", scheme), ("guess", guess), ("sdc", sdc), ("design", design),
+                       ("posing", posing)):
         if value is not None:
             if key not in spec.options:
                 raise SweepError(f"--{key} does not apply to {method}")
@@ -222,6 +230,9 @@ def solution_columns(sol: Solution) -> dict[str, np.ndarray]:
         "rho_error_pct": np.asarray(sol.rho_error_pct),
         "effort": np.asarray(sol.effort),
         "delta_v_km_s": np.asarray(sol.delta_v),
+        # method extras, one value per scenario (CARE residuals, settling time, the LQR + NN
+        # identified-disturbance error, ...)
+        **{key: np.asarray(v) for key, v in sol.info.items() if np.ndim(v) == 1},
     }
 
 
@@ -373,11 +384,18 @@ def read_sweep(out_dir: str):
 QUANTILES = (0.05, 0.5, 0.95)
 
 
-def summary(df) -> dict:
-    """Success rate and 5/50/95 % quantiles of %ρ_e, effort, Δv and terminal error."""
+def summary(df, tolerance_km: float | None = None) -> dict:
+    """Success rate and 5/50/95 % quantiles of %ρ_e, effort, Δv and terminal error. With
+    `tolerance_km`, success also needs the truth terminal position error ≤ that (for the
+    closed-loop controllers, which always "converge"); `within_tolerance` counts those."""
     conv = df["converged"].to_numpy()
-    out = {"scenarios": int(len(df)), "converged": int(conv.sum()),
-           "success_rate": float(conv.mean()) if len(df) else float("nan")}
+    ok = conv
+    out = {"scenarios": int(len(df)), "converged": int(conv.sum())}
+    if tolerance_km is not None:
+        ok = conv & (df["terminal_error_km"].to_numpy() <= tolerance_km)
+        out["tolerance_km"] = float(tolerance_km)
+        out["within_tolerance"] = int(ok.sum())
+    out["success_rate"] = float(ok.mean()) if len(df) else float("nan")
     for col in ("rho_error_pct", "effort", "delta_v_km_s", "terminal_error_km"):
         values = df[col].to_numpy()
         values = values[np.isfinite(values)]

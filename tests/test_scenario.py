@@ -75,6 +75,7 @@ def test_presets_are_the_spec_table():
         "thesis-mpsp-j2": (10000, 0.15, 60, 0.5, 5, 2000, True),
         "thesis-gmpsp-j2": (10000, 0.1, 60, 10, 2.5, 2000, True),
         "thesis-lqrnn": (10000, 0, 0, 0.5, 5, 2000, True),
+        "lqrnn-physical": (10000, 0, 0, 0.5, 5, 4000, True),
     }
     assert set(expected) == set(sj.PRESETS)
     for name, (a, e, i, rho_i, rho_f, tf, j2) in expected.items():
@@ -86,6 +87,11 @@ def test_presets_are_the_spec_table():
     lqrnn = sj.PRESETS["thesis-lqrnn"]
     assert (lqrnn.plant_chief.a_km, lqrnn.plant_chief.e) == (11114.51658, 0.5)
     assert lqrnn.allow_subsurface_perigee
+    physical = sj.PRESETS["lqrnn-physical"]
+    assert (physical.plant_chief.a_km, physical.plant_chief.e, physical.plant_j2) == (
+        11114.51658, 0.05, True)
+    assert physical.plant_chief.perigee_km > sj.R_EARTH_KM
+    assert not physical.allow_subsurface_perigee
 
 
 def test_params_are_float64_and_in_radians():
