@@ -22,6 +22,8 @@ from ._care import lqr_gain as lqr_gain
 from ._care import relative_residual as care_relative_residual  # noqa: F401
 from ._care import solve_care as solve_care
 from ._care import solve_lyapunov as solve_lyapunov
+from ._chapter8 import CASES as CHAPTER8_CASES  # noqa: F401
+from ._chapter8 import chapter8_comparison as chapter8_comparison
 from ._constants import J2_EARTH as J2_EARTH
 from ._constants import MU_EARTH_KM3_S2 as MU_EARTH_KM3_S2
 from ._constants import MU_THESIS_KM3_S2 as MU_THESIS_KM3_S2
@@ -52,6 +54,11 @@ from ._lqr import TrackingTarget as TrackingTarget
 from ._lqr import hcw_matrix as hcw_matrix
 from ._lqr import lqr_tracker as lqr_tracker
 from ._lqr import tracking_target as tracking_target
+from ._lqr_nn import LQRNNRun as LQRNNRun
+from ._lqr_nn import LQRNNSettings as LQRNNSettings
+from ._lqr_nn import default_settings as default_lqr_nn_settings  # noqa: F401
+from ._lqr_nn import simulate_lqr_nn as simulate_lqr_nn
+from ._lqr_nn import solve_lqr_nn as solve_lqr_nn
 from ._models import HCW as HCW
 from ._models import MODELS as MODELS
 from ._models import DifferentialJ2 as DifferentialJ2
@@ -59,6 +66,10 @@ from ._models import InertialTruth as InertialTruth
 from ._models import Kepler as Kepler
 from ._models import Model as Model
 from ._models import get_model as get_model
+from ._nn_costate import RBFNetwork as RBFNetwork
+from ._nn_identifier import IdentifierGains as IdentifierGains
+from ._nn_lyapunov import LyapunovCheck as LyapunovCheck
+from ._nn_lyapunov import lyapunov_check as lyapunov_check
 from ._params import DynamicsParams as DynamicsParams
 from ._params import RelativeOrbitParams as RelativeOrbitParams
 from ._params import ScenarioParams as ScenarioParams

@@ -78,18 +78,15 @@ def test_lyapunov_condition_holds_on_a_test_trajectory():
 
 @pytest.fixture(scope="module")
 def chapter8():
-    """Terminal position errors (km) of the chapter-8 comparison on both presets."""
+    """Terminal errors of the chapter-8 comparison on both presets (truth plant)."""
     out = {}
     for name in ("thesis-lqrnn", "lqrnn-physical"):
-        p = sj.get_scenario(name).params()
-        nominal = eqx.tree_at(lambda q: q.plant, p, p.dynamics)
-        nn = solve_lqr_nn(p)
+        r = sj.chapter8_comparison(sj.get_scenario(name))
         out[name] = {
-            "lqr": sj.solve_lqr(p).terminal_error,
-            "lqr_nominal": sj.solve_lqr(nominal, model="hcw").predicted_terminal_error,
-            "lqr_nn": nn.terminal_error,
-            "sdre_known": sj.solve_sdre(p, design="plant").terminal_error,
-            "identified": float(nn.info["identified_disturbance_error_after_warmup"]),
+            "lqr": r["lqr"].terminal_error, "lqr_nn": r["lqr_nn"].terminal_error,
+            "lqr_nominal": r["lqr_exact_model"].predicted_terminal_error,
+            "sdre_known": r["sdre_known"].terminal_error,
+            "identified": float(r["lqr_nn"].info["identified_disturbance_error_after_warmup"]),
         }
     return out
 
