@@ -1,0 +1,74 @@
+"""Timings of the LQR + NN closed loop (thesis chapter 8) beside the LQR and SDRE it is
+compared with.
+
+    python benchmarks/bench_lqr_nn.py [--repeats 5] [--batch 16]
+
+Each solve is a full closed loop on the truth plant — plant, virtual plant and NN2 weights
+integrated together by diffrax, NN1 trained every step — plus its scoring. Compile time is
+reported apart from the median of the timed repeats; a vmapped batch varies the plant's
+eccentricity, and a second one varies NN2's learning rate γ (hyper-parameters are arrays: no
+recompilation). Device, dtype and versions are printed. Not a test: no thresholds.
+"""
+
+import argparse
+import os
+import time
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+from _timing import time_call
+
+import sff_jax as sj
+
+
+def _timed(fn, *args, repeats):
+    t0 = time.perf_counter()
+    compiled = fn.lower(*args).compile()
+    compile_s = time.perf_counter() - t0
+    return (compile_s, *time_call(compiled, *args, repeats=repeats, compile_first=False)[1:])
+
+
+def _row(label, name, n, batch, c, med, lo, hi):
+    print(f"{label:>18} {name:>15} {n:>5} {batch:>5} {c:>12.2f} {med:>11.3f} {lo:>7.3f} "
+          f"{hi:>7.3f} {med / batch:>17.4f}")
+
+
+def main():
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--repeats", type=int, default=5)
+    parser.add_argument("--batch", type=int, default=16)
+    args = parser.parse_args()
+    print(f"device {jax.devices()[0].device_kind} ({jax.default_backend()}), "
+          f"dtype {jnp.zeros(()).dtype}, jax {jax.__version__}, cores {os.cpu_count()}")
+    print(f"{'method':>18} {'scenario':>15} {'N':>5} {'batch':>5} {'compile [s]':>12} "
+          f"{'median [s]':>11} {'min':>7} {'max':>7} {'per scenario [s]':>17}")
+    cases = {"lqr": lambda p: sj.solve_lqr(p), "lqr-nn": lambda p: sj.solve_lqr_nn(p),
+             "lqr-nn (thesis)": lambda p: sj.solve_lqr_nn(p, posing="thesis"),
+             "sdre (plant)": lambda p: sj.solve_sdre(p, design="plant")}
+    for name in ("thesis-lqrnn", "lqrnn-physical"):
+        scenario = sj.get_scenario(name)
+        params = scenario.params()
+        for label, fn in cases.items():
+            _row(label, name, scenario.n_steps, 1,
+                 *_timed(jax.jit(fn), params, repeats=args.repeats))
+    scenario = sj.get_scenario("lqrnn-physical")
+    eccs = jnp.linspace(0.0, 0.1, args.batch)
+    batch = jax.tree.map(lambda *v: jnp.stack(v), *[
+        scenario.replace(plant=sj.PlantOverride(a_km=11114.51658, e=float(e), j2=True)).params()
+        for e in eccs])
+    for label in ("lqr-nn", "sdre (plant)"):
+        _row(label, "plant e 0..0.1", scenario.n_steps, args.batch,
+             *_timed(jax.jit(jax.vmap(cases[label])), batch, repeats=max(1, args.repeats // 2)))
+    params = scenario.params()
+    base = sj.default_lqr_nn_settings(params)
+    gammas = jnp.geomspace(0.01, 1.0, args.batch)
+    settings = jax.vmap(lambda g: eqx.tree_at(lambda s: s.gains.gamma, base,
+                                              jnp.full(3, g)))(gammas)
+    over_gamma = jax.jit(jax.vmap(lambda st: sj.solve_lqr_nn(params, settings=st)))
+    _row("lqr-nn over gamma", "lqrnn-physical", scenario.n_steps, args.batch,
+         *_timed(over_gamma, settings, repeats=max(1, args.repeats // 2)))
+
+
+if __name__ == "__main__":
+    main()
