@@ -20,3 +20,12 @@ def time_call(fn, *args, repeats: int, compile_first: bool = True):
         jax.block_until_ready(fn(*args))
         runs.append(time.perf_counter() - t0)
     return compile_s, statistics.median(runs), min(runs), max(runs)
+
+
+def time_compiled(fn, *args, repeats: int):
+    """(compile s, median s, min s, max s): `fn` (a jitted function) is compiled ahead of
+    time (`lower(...).compile()`, so compile time excludes any run), then timed."""
+    t0 = time.perf_counter()
+    compiled = fn.lower(*args).compile()
+    compile_s = time.perf_counter() - t0
+    return (compile_s, *time_call(compiled, *args, repeats=repeats, compile_first=False)[1:])

@@ -9,24 +9,15 @@ versions are printed. Not a test: no thresholds.
 
 import argparse
 import os
-import time
 
 import jax
 import jax.numpy as jnp
-from _timing import time_call
+from _timing import time_compiled
 
 import sff_jax as sj
 
 CASES = [("lqr", "thesis-lqr-ecc", {}), ("sdre", "thesis-sdre-inf", {"sdc": 1}),
          ("fsdre", "thesis-fsdre-e015", {"sdc": 1})]
-
-
-def _timed(fn, *args, repeats):
-    """Compile by AOT lowering (so compile time excludes the first run), then time repeats."""
-    t0 = time.perf_counter()
-    compiled = fn.lower(*args).compile()
-    compile_s = time.perf_counter() - t0
-    return (compile_s, *time_call(compiled, *args, repeats=repeats, compile_first=False)[1:])
 
 
 def main():
@@ -39,7 +30,7 @@ def main():
 
     A = sj.hcw_matrix(jnp.sqrt(sj.MU_EARTH_KM3_S2 / 1e12))
     care = jax.jit(lambda r: sj.solve_care(A, sj.HILL_B, jnp.eye(6), r * jnp.eye(3)).P)
-    c, med, lo, hi = _timed(care, jnp.asarray(1e9), repeats=max(args.repeats, 50))
+    c, med, lo, hi = time_compiled(care, jnp.asarray(1e9), repeats=max(args.repeats, 50))
     print(f"CARE (HCW, R = 1e9): compile {c:.2f} s, median {med * 1e6:.0f} us "
           f"(min {lo * 1e6:.0f}, max {hi * 1e6:.0f})")
 
@@ -50,7 +41,7 @@ def main():
         scenario = sj.get_scenario(name)
         params = scenario.params()
         single = jax.jit(lambda p, f=fn, o=options: f(p, **o))
-        c, med, lo, hi = _timed(single, params, repeats=args.repeats)
+        c, med, lo, hi = time_compiled(single, params, repeats=args.repeats)
         print(f"{method:>6} {name:>18} {scenario.n_steps:>5} {1:>5} {c:>12.2f} {med:>11.3f} "
               f"{lo:>7.3f} {hi:>7.3f} {med:>17.4f}")
         eccs = jnp.linspace(0.0, 0.2, args.batch)
@@ -58,7 +49,7 @@ def main():
             scenario.replace(chief=sj.ChiefElements(10000.0, float(e), 0.0, 0.0, 0.0, 10.0))
             .params() for e in eccs])
         batched = jax.jit(jax.vmap(lambda p, f=fn, o=options: f(p, **o)))
-        c, med, lo, hi = _timed(batched, batch, repeats=max(1, args.repeats // 2))
+        c, med, lo, hi = time_compiled(batched, batch, repeats=max(1, args.repeats // 2))
         print(f"{method:>6} {name:>18} {scenario.n_steps:>5} {args.batch:>5} {c:>12.2f} "
               f"{med:>11.3f} {lo:>7.3f} {hi:>7.3f} {med / args.batch:>17.4f}")
 

@@ -12,21 +12,13 @@ recompilation). Device, dtype and versions are printed. Not a test: no threshold
 
 import argparse
 import os
-import time
 
 import equinox as eqx
 import jax
 import jax.numpy as jnp
-from _timing import time_call
+from _timing import time_compiled
 
 import sff_jax as sj
-
-
-def _timed(fn, *args, repeats):
-    t0 = time.perf_counter()
-    compiled = fn.lower(*args).compile()
-    compile_s = time.perf_counter() - t0
-    return (compile_s, *time_call(compiled, *args, repeats=repeats, compile_first=False)[1:])
 
 
 def _row(label, name, n, batch, c, med, lo, hi):
@@ -51,7 +43,7 @@ def main():
         params = scenario.params()
         for label, fn in cases.items():
             _row(label, name, scenario.n_steps, 1,
-                 *_timed(jax.jit(fn), params, repeats=args.repeats))
+                 *time_compiled(jax.jit(fn), params, repeats=args.repeats))
     scenario = sj.get_scenario("lqrnn-physical")
     eccs = jnp.linspace(0.0, 0.1, args.batch)
     batch = jax.tree.map(lambda *v: jnp.stack(v), *[
@@ -59,7 +51,8 @@ def main():
         for e in eccs])
     for label in ("lqr-nn", "sdre (plant)"):
         _row(label, "plant e 0..0.1", scenario.n_steps, args.batch,
-             *_timed(jax.jit(jax.vmap(cases[label])), batch, repeats=max(1, args.repeats // 2)))
+             *time_compiled(jax.jit(jax.vmap(cases[label])), batch,
+                            repeats=max(1, args.repeats // 2)))
     params = scenario.params()
     base = sj.default_lqr_nn_settings(params)
     gammas = jnp.geomspace(0.01, 1.0, args.batch)
@@ -67,7 +60,7 @@ def main():
                                               jnp.full(3, g)))(gammas)
     over_gamma = jax.jit(jax.vmap(lambda st: sj.solve_lqr_nn(params, settings=st)))
     _row("lqr-nn over gamma", "lqrnn-physical", scenario.n_steps, args.batch,
-         *_timed(over_gamma, settings, repeats=max(1, args.repeats // 2)))
+         *time_compiled(over_gamma, settings, repeats=max(1, args.repeats // 2)))
 
 
 if __name__ == "__main__":

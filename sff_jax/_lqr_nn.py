@@ -106,7 +106,7 @@ class LQRNNRun(eqx.Module):
     weights: Float[Array, "N+1 3 18"]
     """NN2 weights Ŵ (km/s², per channel)."""
     disturbance: Float[Array, "N 3"]
-    """The plant's actual d at (t_k, X_k): its Hill-frame acceleration minus AX_k + U_k."""
+    """The plant's actual d at (t_k, X_k): its Hill-frame acceleration minus (AX_k + BU_k)."""
     identified_disturbance: Float[Array, "N 3"]
     """NN2's d̂ at (t_k, X_k), km/s²."""
     lambda2: Float[Array, "N 6"]
