@@ -324,6 +324,8 @@ def run_sweep(base: Scenario, table: dict[str, np.ndarray], out_dir: str, *, met
     n_chunks = -(-n_rows // chunk)
     digest = table_digest(table)
     meta_path = os.path.join(out_dir, "metadata.json")
+    options_record = {k: (v if isinstance(v, str | int | float) else repr(v))
+                      for k, v in options.items()}
     if os.path.exists(meta_path):
         if not resume:
             raise SweepError(f"--out {out_dir} already holds a sweep: pass --resume to continue "
@@ -331,14 +333,13 @@ def run_sweep(base: Scenario, table: dict[str, np.ndarray], out_dir: str, *, met
         with open(meta_path) as f:
             old = json.load(f)
         if old.get("table_digest") != digest or old.get("chunk") != chunk \
-                or old.get("method") != method:
+                or old.get("method") != method or old.get("options") != options_record:
             raise SweepError(f"--resume: {out_dir} holds a different sweep (other axes, "
-                             "method or chunk size)")
+                             "method, solver options or chunk size)")
     os.makedirs(out_dir, exist_ok=True)
     record = {
         **(metadata or {}), "method": method,
-        "options": {k: (v if isinstance(v, str | int | float) else repr(v))
-                    for k, v in options.items()},
+        "options": options_record,
         "base_scenario": base.summary(), "rows": n_rows, "chunk": chunk, "chunks": n_chunks,
         "table_digest": digest, "columns": list(table),
         **environment(), "process_index": jax.process_index(), "process_count": jax.process_count(),

@@ -16,7 +16,7 @@ from sff_jax._nn_costate import closed_form_update
 from sff_jax._nn_lyapunov import lyapunov_check
 from sff_jax._relative_orbit import target_state
 from sff_jax._scenario import PlantOverride
-from sff_jax._sweep import batch_solver, stack_params, sweep_table, table_scenarios
+from sff_jax._sweep import SweepError, batch_solver, stack_params, sweep_table, table_scenarios
 
 
 def _position(err):
@@ -159,3 +159,12 @@ def test_cli_solve_lqr_nn_with_a_plant_section(tmp_path, capsys):
     assert main(["solve", "--method", "lqr", "--posing", "thesis", "--scenario",
                  "thesis-lqrnn"]) == 2
     assert "--posing applies to lqr-nn" in capsys.readouterr().err
+
+
+def test_resume_refuses_other_solver_options(tmp_path):
+    base = sj.get_scenario("lqrnn-physical").replace(tf_s=20.0)
+    table = sweep_table({"plant_e": "0.03"})
+    sj.run_sweep(base, table, str(tmp_path), method="sdre", progress=False)
+    with pytest.raises(SweepError, match="solver options"):
+        sj.run_sweep(base, table, str(tmp_path), method="sdre", resume=True, progress=False,
+                     design="plant")
