@@ -38,7 +38,7 @@ from ._nn_identifier import (
     identifier_rates,
 )
 from ._params import ScenarioParams
-from ._relative_orbit import initial_state
+from ._relative_orbit import initial_state, relative_orbit_state, target_state
 from ._sdc import HILL_B
 from ._simulate import Integrator
 from ._solution import Solution, score
@@ -78,8 +78,6 @@ def default_settings(params: ScenarioParams, *, centres: int = 8, posing: str = 
         raise ValueError(f"posing {posing!r}: choose one of {', '.join(POSINGS)}")
     if centres < 2:
         raise ValueError(f"centres = {centres}: need at least 2 (initial and final orbit)")
-    from ._relative_orbit import relative_orbit_state
-
     scale = basis_scales(params).state
     w = params.dynamics.mean_motion
     half = centres // 2
@@ -233,8 +231,6 @@ def solve_lqr_nn(params: ScenarioParams, *, model: str = "truth",
     keep = (jnp.arange(params.n_steps) >= skip)[:, None]
     after = jnp.linalg.norm(jnp.where(keep, d - dh, 0.0)) / jnp.linalg.norm(
         jnp.where(keep, d, 0.0))
-    from ._relative_orbit import target_state
-
     virtual_error = jnp.linalg.norm((run.virtual_states[-1] - target_state(params))[0::2])
     info = {"identified_disturbance_error": disturbance_relative_error(run),
             "identified_disturbance_error_after_warmup": after,
