@@ -7,12 +7,10 @@ Compile time is reported apart from the median of the timed repeats; the device,
 versions are printed. Not a test: no thresholds.
 """
 
-import argparse
-import os
 
 import jax
 import jax.numpy as jnp
-from _timing import time_compiled
+from _timing import repeats_and_batch, time_compiled
 
 import sff_jax as sj
 
@@ -21,12 +19,7 @@ CASES = [("lqr", "thesis-lqr-ecc", {}), ("sdre", "thesis-sdre-inf", {"sdc": 1}),
 
 
 def main():
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--repeats", type=int, default=5)
-    parser.add_argument("--batch", type=int, default=16)
-    args = parser.parse_args()
-    print(f"device {jax.devices()[0].device_kind} ({jax.default_backend()}), "
-          f"dtype {jnp.zeros(()).dtype}, jax {jax.__version__}, cores {os.cpu_count()}")
+    args = repeats_and_batch(__doc__)
 
     A = sj.hcw_matrix(jnp.sqrt(sj.MU_EARTH_KM3_S2 / 1e12))
     care = jax.jit(lambda r: sj.solve_care(A, sj.HILL_B, jnp.eye(6), r * jnp.eye(3)).P)

@@ -10,13 +10,11 @@ eccentricity, and a second one varies NN2's learning rate γ (hyper-parameters a
 recompilation). Device, dtype and versions are printed. Not a test: no thresholds.
 """
 
-import argparse
-import os
 
 import equinox as eqx
 import jax
 import jax.numpy as jnp
-from _timing import time_compiled
+from _timing import repeats_and_batch, time_compiled
 
 import sff_jax as sj
 
@@ -27,12 +25,7 @@ def _row(label, name, n, batch, c, med, lo, hi):
 
 
 def main():
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--repeats", type=int, default=5)
-    parser.add_argument("--batch", type=int, default=16)
-    args = parser.parse_args()
-    print(f"device {jax.devices()[0].device_kind} ({jax.default_backend()}), "
-          f"dtype {jnp.zeros(()).dtype}, jax {jax.__version__}, cores {os.cpu_count()}")
+    args = repeats_and_batch(__doc__)
     print(f"{'method':>18} {'scenario':>15} {'N':>5} {'batch':>5} {'compile [s]':>12} "
           f"{'median [s]':>11} {'min':>7} {'max':>7} {'per scenario [s]':>17}")
     cases = {"lqr": lambda p: sj.solve_lqr(p), "lqr-nn": lambda p: sj.solve_lqr_nn(p),
