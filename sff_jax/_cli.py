@@ -49,10 +49,13 @@ def _add_solver_args(parser: argparse.ArgumentParser,
 
 def _add_controller_args(parser: argparse.ArgumentParser) -> None:
     """The chapter-8 comparison's options, shared by `solve` and `sweep`."""
-    parser.add_argument("--design", choices=("nominal", "plant"), default=None,
+    from ._nn_costate import POSINGS
+    from ._sdre import DESIGNS
+
+    parser.add_argument("--design", choices=DESIGNS, default=None,
                         help="sdre: SDC model on the scenario's design chief (nominal, "
                         "default) or on the real plant's chief (plant: full model knowledge)")
-    parser.add_argument("--posing", choices=("cancel", "thesis"), default=None,
+    parser.add_argument("--posing", choices=POSINGS, default=None,
                         help="lqr-nn: NN1's costate target counts control from the "
                         "disturbance-cancelling control (cancel, default) or is the thesis' "
                         "printed Hamiltonian (thesis)")

@@ -161,7 +161,10 @@ def _closed_loop(model: Model, params: ScenarioParams, settings: LQRNNSettings,
         U_lqr = control_from_costate(R, HILL_B, lam1) - ff
         e_nominal = X + dt * (A @ X + HILL_B @ U_lqr) - target.state(t_next)
         nn1_next = Wc.T @ settings.rbf.features(X_next / scales.state)
-        d_jac = jax.jacfwd(lambda s: identified_full(W, basis(scales, t_next, s)))(X_next)
+        if settings.posing == "thesis":  # only the printed posing has a ∂d̂/∂X term
+            d_jac = jax.jacfwd(lambda s: identified_full(W, basis(scales, t_next, s)))(X_next)
+        else:
+            d_jac = jnp.zeros((6, 6))
         Wc = closed_form_update(Wc, phi, step_spec.target(lam1, e_next, e_nominal, nn1_next, d_jac),
                                 settings.r1)
         lam2 = step_spec.extra_costate(Wc.T @ phi, d_now)

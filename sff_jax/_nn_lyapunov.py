@@ -40,11 +40,16 @@ class LyapunovCheck(eqx.Module):
     reference_weights: Float[Array, "3 18"]
 
 
-def ideal_weights(params: ScenarioParams, run: LQRNNRun) -> np.ndarray:
-    """The constant weights that best fit the actual disturbance over the run (least squares
-    per channel; minimum-norm, so the zero-padded basis elements get zero weight)."""
+def _basis_along(params: ScenarioParams, run: LQRNNRun):
     scales = basis_scales(params)
-    phi = np.asarray(jax.vmap(lambda t, X: basis(scales, t, X))(run.ts[:-1], run.states[:-1]))
+    return jax.vmap(lambda t, X: basis(scales, t, X))(run.ts[:-1], run.states[:-1])
+
+
+def ideal_weights(params: ScenarioParams, run: LQRNNRun, phi=None) -> np.ndarray:
+    """The constant weights that best fit the actual disturbance over the run (least squares
+    per channel; minimum-norm, so the zero-padded basis elements get zero weight). `phi`: the
+    basis along the run (K, 3, 18), if already evaluated."""
+    phi = np.asarray(_basis_along(params, run) if phi is None else phi)
     d = np.asarray(run.disturbance)
     return np.stack([np.linalg.lstsq(phi[:, i], d[:, i], rcond=None)[0] for i in range(3)])
 
@@ -55,13 +60,13 @@ def lyapunov_check(params: ScenarioParams, settings: LQRNNSettings,
     least-squares ideal weights, and its rate by central differences."""
     scales = basis_scales(params)
     gains = settings.gains
-    W = jnp.asarray(ideal_weights(params, run))
+    phi = _basis_along(params, run)
+    W = jnp.asarray(ideal_weights(params, run, phi))
     rows = jnp.array(ACCELERATION_ROWS)
     ts, X = run.ts[:-1], run.states[:-1]
     e = (X - run.virtual_states[:-1])[:, rows]
     J = jax.vmap(lambda t, s: basis_jacobian(scales, t, s))(ts, X)
     V = jax.vmap(lambda ek, Wk, Jk: lyapunov(gains, ek, W - Wk, Jk))(e, run.weights[:-1], J)
-    phi = jax.vmap(lambda t, s: basis(scales, t, s))(ts, X)
     eps = run.disturbance - jnp.sum(W * phi, axis=2)
     inner = slice(1, -1)
     V_dot = (V[2:] - V[:-2]) / (2 * params.dt)
