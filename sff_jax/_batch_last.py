@@ -12,7 +12,9 @@ copies of the last one) so that one step's arrays stay in the first-level cache;
 one after another (`lax.map`).
 
 `batched_update` wraps the one-scenario update with `jax.custom_batching.custom_vmap`: called
-for one scenario it is the one-scenario code; under `vmap` it runs this kernel. The results
+for one scenario it is the one-scenario code; under `vmap` it runs this kernel, or, for the
+second-order Hill models under the Euler map, the acceleration-rows kernel of
+`sff_jax._hill_kernel`. The results
 are the same sums in another order (agreement to rounding, tested).
 """
 
@@ -22,6 +24,8 @@ from jax.custom_batching import custom_vmap
 
 from . import _small_linalg as small_linalg
 from ._discrete import DiscreteMap
+from ._hill_kernel import STEP_ADJOINTS as HILL_SCHEMES
+from ._hill_kernel import hill_chunk_update
 
 CHUNK = 64
 """Scenarios per chunk of the batch-last kernel."""
@@ -49,15 +53,31 @@ def solve_update(B, U, dY, r_k, A_acc, b_acc):
     return U_new, cond
 
 
-def chunk_update(fmap: DiscreteMap, U, states, dY, chiefs, dyn, dt, r_k):
-    """One MPSP update for G scenarios, all arrays batch last: `U` (N, m, G), `states`
-    (N+1, n, G), `dY` (p, G), `chiefs` leaves (N, G), `dyn` leaves (G,), `dt` and `r_k` (G,).
+def rollout_last(fmap: DiscreteMap, x0, U, chiefs, dyn, dt):
+    """States X_0…X_N (N+1, n, G) of G scenarios, batch last, from `x0` (n, G) under `U`
+    (N, m, G)."""
+    step = jax.vmap(fmap.step, in_axes=-1, out_axes=-1)
 
-    W_N = ∂h/∂X_N, then per step, in one reverse scan: the columns of ∂F_k/∂X_k and
-    ∂F_k/∂U_k by n + m JVPs, B_k = W_{k+1}∂F_k/∂U_k, W_k = W_{k+1}∂F_k/∂X_k (thesis eq.
-    b_coeff); then the sums A = Σ B_kB_kᵀ and b = Σ B_kU_k of eq. MPSP_CNTRL as fused
-    reductions over k (accumulating them inside the scan was slower).
+    def advance(x, cu):
+        chief, u = cu
+        x_next = step(chief, x, u, dyn, dt)
+        return x_next, x_next
+
+    _, xs = jax.lax.scan(advance, x0, (chiefs, U))
+    return jnp.concatenate([x0[None], xs])
+
+
+def chunk_update(fmap: DiscreteMap, U, x0, dY, chiefs, dyn, dt, r_k):
+    """One MPSP update for G scenarios, all arrays batch last: `U` (N, m, G), `x0` (n, G),
+    `dY` (p, G), `chiefs` leaves (N, G), `dyn` leaves (G,), `dt` and `r_k` (G,).
+
+    The states under `U` by `rollout_last`; W_N = ∂h/∂X_N, then per step, in one reverse scan:
+    the columns of ∂F_k/∂X_k and ∂F_k/∂U_k by n + m JVPs, B_k = W_{k+1}∂F_k/∂U_k,
+    W_k = W_{k+1}∂F_k/∂X_k (thesis eq. b_coeff); then the sums A = Σ B_kB_kᵀ and
+    b = Σ B_kU_k of eq. MPSP_CNTRL as fused reductions over k (accumulating them inside the
+    scan was slower).
     """
+    states = rollout_last(fmap, x0, U, chiefs, dyn, dt)
     n, m, G = states.shape[1], U.shape[1], U.shape[-1]
     step = jax.vmap(fmap.step, in_axes=-1, out_axes=-1)
     W_N = jax.vmap(jax.jacfwd(fmap.model.to_hill), in_axes=-1, out_axes=-1)(states[-1], dyn)
@@ -97,12 +117,12 @@ def _from_chunks(x, size):
 
 
 def batched_update(fmap: DiscreteMap, single_update):
-    """`single_update(U, states, dY, chiefs, dyn, dt, r_k) -> (U_new, cond)` for one scenario,
+    """`single_update(U, x0, dY, chiefs, dyn, dt, r_k) -> (U_new, cond)` for one scenario,
     made to run `chunk_update` (batch last, chunked) when vmapped."""
 
     @custom_vmap
-    def update(U, states, dY, chiefs, dyn, dt, r_k):
-        return single_update(U, states, dY, chiefs, dyn, dt, r_k)
+    def update(U, x0, dY, chiefs, dyn, dt, r_k):
+        return single_update(U, x0, dY, chiefs, dyn, dt, r_k)
 
     @update.def_vmap
     def rule(axis_size, in_batched, *args):
@@ -111,7 +131,9 @@ def batched_update(fmap: DiscreteMap, single_update):
             args, tuple(in_batched))
         chunk = min(CHUNK, axis_size)
         chunked = jax.tree.map(lambda a: _to_chunks(a, axis_size, chunk), args)
-        U_new, cond = jax.lax.map(lambda a: chunk_update(fmap, *a), chunked)
+        hill = fmap.model.second_order and fmap.scheme in HILL_SCHEMES
+        kernel = hill_chunk_update if hill else chunk_update
+        U_new, cond = jax.lax.map(lambda a: kernel(fmap, *a), chunked)
         return (_from_chunks(U_new, axis_size), _from_chunks(cond, axis_size)), (True, True)
 
     return update

@@ -74,3 +74,15 @@ class DiscreteMap(eqx.Module):
 
         _, xs = jax.lax.scan(step, x0, (chiefs, controls))
         return jnp.concatenate([x0[None], xs])
+
+    def terminal(self, x0: Array, controls: Float[Array, "N 3"], params: DynamicsParams,
+                 dt: ScalarLike, chiefs=None) -> Array:
+        """X_N alone (the rollout without storing the history)."""
+        if chiefs is None:
+            chiefs = self.chiefs(controls.shape[0], params, dt)
+
+        def step(x, cu):
+            chief, u = cu
+            return self.step(chief, x, u, params, dt), None
+
+        return jax.lax.scan(step, x0, (chiefs, controls))[0]

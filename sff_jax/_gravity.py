@@ -47,12 +47,20 @@ def relative_two_body_acceleration(r_chief: Vector3, delta: Vector3, mu: ScalarL
 
     Written as −μ[(r_c+δ)/|r_c+δ|³ − r_c/|r_c|³] = −μ[δ/|r_d|³ + r_c(1/|r_d|³ − 1/|r_c|³)], with
     the bracketed difference of inverse cubes formed without cancellation, so the result keeps
-    full relative precision when |δ| ≪ |r_c| (Encke's formulation).
+    full relative precision when |δ| ≪ |r_c| (Encke's formulation). With s = |r_d|²/|r_c|²:
+    1/|r_d|³ = (1/|r_c|³)/s^{3/2} and 1/|r_d|³ − 1/|r_c|³ = −(s^{3/2} − 1)/|r_d|³.
+
+    Every division is a reciprocal of one quantity, so forward-mode derivatives (the MPSP
+    Jacobians, one tangent per state component) multiply by it instead of dividing again: a
+    division costs a CPU several times a multiplication.
     """
     rc2 = dot3(r_chief, r_chief)
-    # |r_d|² / |r_c|² − 1 = q, without forming |r_d|² − |r_c|² from two large numbers.
-    q = (2.0 * dot3(r_chief, delta) + dot3(delta, delta)) / rc2
-    rd2 = rc2 * (1.0 + q)
-    rd3 = rd2 * jnp.sqrt(rd2)  # x·√x: exact to rounding and far cheaper than x**1.5
-    inv_diff = -cube_ratio_minus_one(q) / rd3  # = 1/|r_d|³ − 1/|r_c|³
-    return -mu * (delta / rd3 + r_chief * inv_diff)
+    inv_rc2 = 1.0 / rc2
+    inv_rc3 = inv_rc2 / jnp.sqrt(rc2)
+    # s − 1 = q = |r_d|² / |r_c|² − 1, without forming |r_d|² − |r_c|² from two large numbers.
+    q = (2.0 * dot3(r_chief, delta) + dot3(delta, delta)) * inv_rc2
+    s = 1.0 + q
+    s32 = s * jnp.sqrt(s)  # x·√x: exact to rounding and far cheaper than x**1.5
+    inv_rd3 = inv_rc3 * (1.0 / s32)
+    cube_minus_one = q * (3.0 + 3.0 * q + q * q) * (1.0 / (s32 + 1.0))  # s^{3/2} − 1
+    return -mu * inv_rd3 * (delta - r_chief * cube_minus_one)

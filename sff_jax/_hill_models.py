@@ -8,7 +8,7 @@ All share the signature `f(t, X, U, params) -> Ẋ` with X the Hill state [x, �
 import jax.numpy as jnp
 
 from ._custom_types import Control, HillState, Matrix3, Scalar, ScalarLike, Vector3
-from ._gravity import j2_acceleration, relative_two_body_acceleration
+from ._gravity import j2_acceleration
 from ._kepler import elements_to_rv, keplerian_hill_rotation, true_anomaly_at
 from ._params import DynamicsParams
 
@@ -22,9 +22,7 @@ def hcw(t: ScalarLike, X: HillState, U: Control, params: DynamicsParams) -> Hill
     """Model 1, HCW (thesis LINEAR_EOM): ẍ = 2ωẏ + 3ω²x + a_x, ÿ = −2ωẋ + a_y, z̈ = −ω²z + a_z,
     with ω = sqrt(μ/a³) of the chief. `t` is unused (time-invariant)."""
     del t
-    w = params.mean_motion
-    acc = jnp.stack([2 * w * X[3] + 3 * w**2 * X[0], -2 * w * X[1], -(w**2) * X[4]])
-    return _assemble(X, acc + U)
+    return _assemble(X, jnp.stack(hcw_acceleration_components(None, tuple(X), params)) + U)
 
 
 def keplerian_chief(t: ScalarLike, params: DynamicsParams) -> tuple[Scalar, Scalar, Scalar,
@@ -44,19 +42,45 @@ def keplerian_chief(t: ScalarLike, params: DynamicsParams) -> tuple[Scalar, Scal
     return r_c, nu_dot, nu_ddot, cos_nu, sin_nu
 
 
-def _kepler_acceleration(chief, X: HillState, params: DynamicsParams) -> Vector3:
-    """Free acceleration of model 2 (thesis EQN_SFF with erratum 2), km/s², given the chief
-    quantities of `keplerian_chief`."""
+def kepler_acceleration_components(chief, X, params: DynamicsParams):
+    """Free acceleration of model 2 (thesis EQN_SFF with erratum 2), km/s², as the tuple
+    (a_x, a_y, a_z) from the Hill-state components `X` = (x, ẋ, y, ẏ, z, ż) (any sequence of
+    six arrays of one shape) and the chief quantities of `keplerian_chief`.
+
+    Written component by component, with no stacking, so it broadcasts over any trailing batch
+    axes and a compiled loop over many scenarios at once stays a flat elementwise kernel. The
+    gravity difference is `relative_two_body_acceleration` with r_c = (r_c, 0, 0): Encke's
+    cancellation-free form, divisions only as reciprocals.
+    """
     r_c, nu_dot, nu_ddot, _, _ = chief
     x, xd, y, yd, z, _ = X
-    gravity = relative_two_body_acceleration(jnp.stack([r_c, 0.0 * r_c, 0.0 * r_c]),
-                                             jnp.stack([x, y, z]), params.mu)
-    frame = jnp.stack([
-        2 * nu_dot * yd + nu_ddot * y + nu_dot**2 * x,
-        -2 * nu_dot * xd - nu_ddot * x + nu_dot**2 * y,
-        jnp.zeros_like(x),
-    ])
-    return frame + gravity
+    inv_rc = 1.0 / r_c
+    inv_rc2 = inv_rc * inv_rc
+    # s − 1 = q = |r_d|²/r_c² − 1 without cancellation; 1/|r_d|³ = (1/r_c³)/s^{3/2}.
+    q = (2.0 * r_c * x + (x * x + y * y + z * z)) * inv_rc2
+    s = 1.0 + q
+    s32 = s * jnp.sqrt(s)
+    inv_rd3 = inv_rc2 * inv_rc * (1.0 / s32)
+    s32_minus_one = q * (3.0 + 3.0 * q + q * q) * (1.0 / (s32 + 1.0))
+    k = -params.mu * inv_rd3
+    nu_dot2 = nu_dot * nu_dot
+    return (2 * nu_dot * yd + nu_ddot * y + nu_dot2 * x + k * (x - r_c * s32_minus_one),
+            -2 * nu_dot * xd - nu_ddot * x + nu_dot2 * y + k * y,
+            k * z)
+
+
+def hcw_acceleration_components(chief, X, params: DynamicsParams):
+    """Free acceleration of model 1 (thesis LINEAR_EOM) as (a_x, a_y, a_z), km/s², from the
+    Hill-state components `X`; `chief` is unused (see `kepler_acceleration_components`)."""
+    del chief
+    x, xd, _, yd, z, _ = X
+    w = params.mean_motion
+    return 2 * w * yd + 3 * w**2 * x, -2 * w * xd, -(w**2) * z
+
+
+def _kepler_acceleration(chief, X: HillState, params: DynamicsParams) -> Vector3:
+    """Free acceleration of model 2 as a 3-vector (see `kepler_acceleration_components`)."""
+    return jnp.stack(kepler_acceleration_components(chief, tuple(X), params))
 
 
 def kepler(t: ScalarLike, X: HillState, U: Control, params: DynamicsParams) -> HillState:

@@ -10,7 +10,14 @@ from typing import ClassVar
 import equinox as eqx
 
 from ._custom_types import Array, Control, HillState, ScalarLike
-from ._hill_models import hcw, j2_field, kepler_field, keplerian_chief
+from ._hill_models import (
+    hcw,
+    hcw_acceleration_components,
+    j2_field,
+    kepler_acceleration_components,
+    kepler_field,
+    keplerian_chief,
+)
 from ._params import DynamicsParams
 from ._truth import truth, truth_initial_state, truth_to_hill
 
@@ -21,6 +28,11 @@ class Model(eqx.Module):
     name: ClassVar[str]
     state_dim: ClassVar[int]
     description: ClassVar[str]
+    second_order: ClassVar[bool] = False
+    """True when the state is the Hill state [x, ẋ, y, ẏ, z, ż], its position rows are
+    d(position)/dt = velocity exactly, the control adds to the acceleration rows, and
+    `acceleration` gives those rows component by component: the solvers' batched kernels
+    (`sff_jax._hill_kernel`) then differentiate only the three acceleration rows."""
 
     def vector_field(self, t: ScalarLike, x: Array, U: Control, params: DynamicsParams) -> Array:
         """ẋ (model state units per s) at time t (s) under control U (km/s², Hill frame)."""
@@ -36,6 +48,12 @@ class Model(eqx.Module):
         """ẋ given `chief = self.chief(t, params)`."""
         raise NotImplementedError
 
+    def acceleration(self, chief, X, params: DynamicsParams):
+        """For `second_order` models: the free acceleration (a_x, a_y, a_z), km/s², from the
+        Hill-state components `X` (six arrays of one shape; broadcasts over trailing batch
+        axes), so that `field` = (ẋ, a_x + U_x, ẏ, a_y + U_y, ż, a_z + U_z)."""
+        raise NotImplementedError(f"model {self.name!r} is not a second-order Hill model")
+
     def initial_state(self, X_hill: HillState, params: DynamicsParams) -> Array:
         """Model state at t = 0 for a deputy at Hill state `X_hill`."""
         return X_hill
@@ -49,21 +67,29 @@ class HCW(Model):
     name: ClassVar[str] = "hcw"
     state_dim: ClassVar[int] = 6
     description: ClassVar[str] = "linear HCW, circular chief of radius a"
+    second_order: ClassVar[bool] = True
 
     def field(self, chief, x, U, params):
         return hcw(0.0, x, U, params)
+
+    def acceleration(self, chief, X, params):
+        return hcw_acceleration_components(chief, X, params)
 
 
 class Kepler(Model):
     name: ClassVar[str] = "kepler"
     state_dim: ClassVar[int] = 6
     description: ClassVar[str] = "nonlinear relative motion, Keplerian eccentric chief"
+    second_order: ClassVar[bool] = True
 
     def chief(self, t, params):
         return keplerian_chief(t, params)
 
     def field(self, chief, x, U, params):
         return kepler_field(chief, x, U, params)
+
+    def acceleration(self, chief, X, params):
+        return kepler_acceleration_components(chief, X, params)
 
 
 class DifferentialJ2(Model):

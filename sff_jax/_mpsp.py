@@ -94,11 +94,14 @@ def solve_mpsp(params: ScenarioParams, *, model: str = "truth", scheme: str = "r
 
     chiefs = fmap.chiefs(params.n_steps, dyn, params.dt)
 
+    # The iteration carries only the controls: each update rolls the states out again (inside
+    # the batched kernel, one chunk of scenarios at a time, where they stay in cache), and
+    # the evaluation needs only X_N.
     def evaluate(U):
-        states = fmap.rollout(x0, U, dyn, params.dt, chiefs)
-        return states, fmap.model.to_hill(states[-1], dyn)
+        return (), fmap.model.to_hill(fmap.terminal(x0, U, dyn, params.dt, chiefs), dyn)
 
-    def single_update(U, states, dY, chiefs, dyn, dt, r_k):
+    def single_update(U, x0, dY, chiefs, dyn, dt, r_k):
+        states = fmap.rollout(x0, U, dyn, dt, chiefs)
         B = mpsp_sensitivities(fmap, dyn, dt, U, states, chiefs)
         return closed_form_update(B, U, dY, r_k)
 
@@ -106,8 +109,9 @@ def solve_mpsp(params: ScenarioParams, *, model: str = "truth", scheme: str = "r
     update = batched_update(fmap, single_update) if batch_last else single_update
     r_k = params.dt * params.r_weight
     result = iterate(U0, evaluate,
-                     lambda U, states, dY: update(U, states, dY, chiefs, dyn, params.dt, r_k),
+                     lambda U, _, dY: update(U, x0, dY, chiefs, dyn, params.dt, r_k),
                      target_state(params), params.dt, options)
-    hill = jax.vmap(fmap.model.to_hill, in_axes=(0, None))(result.model_states, dyn)
+    states = fmap.rollout(x0, result.controls, dyn, params.dt, chiefs)
+    hill = jax.vmap(fmap.model.to_hill, in_axes=(0, None))(states, dyn)
     return score(f"mpsp-{scheme}", params, result.controls, hill, result.status,
                  result.iterations, history=result.history, verify=verify)

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 import sff_jax as sj
-from sff_jax import _batch_last
+from sff_jax import _batch_last, _hill_kernel
 from sff_jax._gmpsp import solve_gmpsp
 from sff_jax._mpsp import solve_mpsp
 from sff_jax._rk import TABLEAUX, rk_step, stage_nodes
@@ -93,3 +93,39 @@ def test_xla_flag_is_added_once_and_never_over_a_users_setting():
     assert not configure_xla_flags(mine) and mine["XLA_FLAGS"] == user
     keep = {"SFF_JAX_KEEP_XLA_FLAGS": "1", "XLA_FLAGS": "--xla_force_host_platform_device_count=2"}
     assert not configure_xla_flags(keep) and "extra" not in keep["XLA_FLAGS"]
+
+
+@pytest.mark.parametrize("name", ["hcw", "kepler"])
+def test_component_acceleration_is_the_fields_acceleration_rows_over_a_trailing_batch(name):
+    model = sj.MODELS[name]
+    params, batch = _batch(3)
+    dyn_last = jax.tree.map(lambda a: jnp.moveaxis(a, 0, -1), batch.dynamics)
+    rng = np.random.default_rng(1)
+    X = jnp.asarray(rng.normal(size=(3, 6)) * np.array([20.0, 0.02, 30.0, 0.03, 10.0, 0.01]))
+    ts = jnp.array([0.0, 250.0, 900.0])
+    chiefs = [model.chief(t, p.dynamics) for t, p in zip(ts, params, strict=True)]
+    rows = np.stack([model.field(c, X[k], jnp.zeros(3), p.dynamics)[1::2]
+                     for k, (c, p) in enumerate(zip(chiefs, params, strict=True))])
+    chief_last = None if chiefs[0] is None else jax.tree.map(lambda *v: jnp.stack(v), *chiefs)
+    comps = model.acceleration(chief_last, tuple(X.T), dyn_last)  # (G,) each, batch last
+    np.testing.assert_allclose(np.stack(comps, axis=-1), rows, rtol=1e-14, atol=1e-20)
+    # Its Jacobian (six forward-mode products, batch last) against jacfwd of the field.
+    J = _hill_kernel.acceleration_jacobian(model, chief_last, tuple(X.T), dyn_last)
+    for k, (c, p) in enumerate(zip(chiefs, params, strict=True)):
+        ref = jax.jacfwd(lambda x, c=c, p=p: model.field(c, x, jnp.zeros(3), p.dynamics))(X[k])
+        ours = np.array([[np.broadcast_to(J[a][j], (3,))[k] for j in range(6)]
+                         for a in range(3)])
+        np.testing.assert_allclose(ours, ref[1::2], rtol=1e-13, atol=1e-22)
+        np.testing.assert_array_equal(ref[0::2], np.eye(6)[1::2])  # the kinematic rows
+
+
+def test_hill_kernel_equals_plain_vmap_on_hcw(monkeypatch):
+    monkeypatch.setattr(_batch_last, "CHUNK", 2)
+    _, batch = _batch(3)
+    fast = jax.vmap(lambda q: solve_mpsp(q, model="hcw", scheme="euler"))(batch)
+    plain = jax.vmap(lambda q: solve_mpsp(q, model="hcw", scheme="euler",
+                                          batch_last=False))(batch)
+    assert np.all(np.asarray(fast.status) == sj.Status.CONVERGED)
+    np.testing.assert_array_equal(fast.iterations, plain.iterations)
+    scale = float(jnp.max(jnp.abs(plain.controls)))
+    np.testing.assert_allclose(fast.controls, plain.controls, rtol=0, atol=1e-12 * scale)

@@ -1,0 +1,136 @@
+"""MPSP's batched update for second-order Hill models: only the acceleration rows are
+differentiated, and every array is a tuple of per-component vectors over the batch.
+
+For the Hill-frame models (`Model.second_order`), the vector field is f = (v, a(X) + U): the
+position rows are the velocity, and the control adds to the acceleration. So ∂f/∂X has three
+constant rows and three rows J = ∂a/∂X (3×6), and ∂f/∂U = [0; I]. Per step only J is
+differentiated (six forward-mode products of the model's `acceleration`, one per state
+component; the chief quantities enter as constants), and the products with the sensitivity
+rows W are written out with that structure (thesis eq. b_coeff). For the Euler map (eq.
+Euler_EQN3), F = X + Δt f, so B_k = Δt W_{k+1}[:, acc] and W_k = W_{k+1} + Δt W_{k+1} ∂f/∂X.
+The sums A = Σ B_kB_kᵀ and b = Σ B_kU_k of eq. MPSP_CNTRL accumulate in the same reverse
+scan.
+
+Layout: a state is a tuple of six arrays of shape (G,) (G scenarios of a chunk), W a tuple of
+rows of such tuples, and no loop body ever stacks them into one array. On XLA:CPU a stacked
+(6, G) array built inside a loop body is a concatenation the vectoriser cannot see through;
+written this way each step is one flat elementwise kernel (N = 2000, Euler, 64 scenarios:
+0.21 ms per scenario for the update, against 0.41 ms for the dense-Jacobian kernel of
+`sff_jax._batch_last`). Same sums in another order: the results agree to rounding (tested).
+
+RK4 stays on the dense kernel: the same structure through its four stages (the reverse sweep
+k̄₄ = Δt/6 W, x̄₄ = k̄₄ ∂f₄/∂X, k̄₃ = Δt/3 W + Δt x̄₄, …, four acceleration Jacobians a step)
+was correct to rounding but slower here (2.3 ms per scenario against 0.98 ms; by `jax.vjp` of
+the component-form step, 1.3 ms): the straight-line body of four stages no longer compiles
+to one tight loop, while the dense kernel's nine tangents, batched, vectorise well.
+"""
+
+import jax
+import jax.numpy as jnp
+
+from . import _small_linalg as small_linalg
+from ._discrete import DiscreteMap
+
+ACC = (1, 3, 5)
+"""Indices of the acceleration rows (ẍ, ÿ, z̈) in the Hill state [x, ẋ, y, ẏ, z, ż]."""
+
+
+def _split(a):
+    """(k, ...) array → tuple of its k leading slices."""
+    return tuple(a[i] for i in range(a.shape[0]))
+
+
+def acceleration_jacobian(model, chief, X: tuple, params) -> tuple:
+    """J[a][j] = ∂a_a/∂X_j (3 × 6 nested tuples of arrays of X's shape), by one forward-mode
+    product per state component (symbolic zeros where the acceleration does not depend on
+    it)."""
+    cols = []
+    for j in range(len(X)):
+        def along(xj, j=j):
+            return model.acceleration(chief, X[:j] + (xj,) + X[j + 1:], params)
+
+        tangent = jax.jvp(along, (X[j],), (jnp.ones_like(X[j]),))[1]
+        cols.append(tangent)
+    return tuple(tuple(cols[j][a] for j in range(len(X))) for a in range(3))
+
+
+def rows_times_field_jacobian(M: tuple, J: tuple) -> tuple:
+    """M ∂f/∂X for rows M (tuple of p rows of 6) and ∂f/∂X = [kinematic rows; J]:
+    (M ∂f/∂X)[r][j] = M[r][j−1] (j a velocity index) + Σ_a M[r][ACC_a] J[a][j]."""
+    out = []
+    for row in M:
+        new = []
+        for j in range(len(row)):
+            s = row[ACC[0]] * J[0][j] + row[ACC[1]] * J[1][j] + row[ACC[2]] * J[2][j]
+            new.append(s + row[j - 1] if j % 2 else s)
+        out.append(tuple(new))
+    return tuple(out)
+
+
+def euler_step_adjoint(model, params, dt, chief, x, u, W):
+    """(W_k, B_k) of one Euler step from W = W_{k+1}: W + Δt W∂f/∂X and Δt W[:, acc]."""
+    del u
+    J = acceleration_jacobian(model, chief[0], x, params)
+    WJ = rows_times_field_jacobian(W, J)
+    W_k = tuple(tuple(w + dt * v for w, v in zip(rw, rj, strict=True))
+                for rw, rj in zip(W, WJ, strict=True))
+    return W_k, tuple(tuple(dt * row[i] for i in ACC) for row in W)
+
+
+STEP_ADJOINTS = {"euler": euler_step_adjoint}
+"""The discrete maps this kernel handles (see the module docstring for RK4)."""
+
+
+def euler_rollout(model, params, dt, x0: tuple, U: tuple, chiefs) -> tuple:
+    """X_0…X_{N−1} and X_N of the Euler map (eq. Euler_EQN3) as component tuples: six
+    arrays (N, G) and six (G,), from `x0` (six (G,)) under `U` (three (N, G))."""
+
+    def advance(x, cu):
+        (chief,), u = cu
+        a = model.acceleration(chief, x, params)
+        f = (x[1], a[0] + u[0], x[3], a[1] + u[1], x[5], a[2] + u[2])
+        return tuple(xi + dt * fi for xi, fi in zip(x, f, strict=True)), x
+
+    x_N, xs = jax.lax.scan(advance, x0, (chiefs, U))
+    return xs, x_N
+
+
+def hill_chunk_update(fmap: DiscreteMap, U, x0, dY, chiefs, dyn, dt, r_k):
+    """One MPSP update for G scenarios of a second-order model, arrays batch last (the
+    signature of `sff_jax._batch_last.chunk_update`): `U` (N, 3, G), `x0` (6, G),
+    `dY` (p, G), `chiefs` leaves (N, G), `dyn` leaves (G,), `dt` and `r_k` (G,). The states
+    under `U` are rolled out here, as component tuples.
+
+    **Returns:** U_new (N, 3, G) and cond₁(A_λ) (G,).
+    """
+    model = fmap.model
+    step_adjoint = STEP_ADJOINTS[fmap.scheme]
+    U_seq = tuple(U[:, i] for i in range(U.shape[1]))
+    xs, x_N = euler_rollout(model, dyn, dt, _split(x0), U_seq, chiefs)
+    W_N = jax.vmap(jax.jacfwd(model.to_hill), in_axes=-1, out_axes=-1)(jnp.stack(x_N), dyn)
+    p = W_N.shape[0]
+    zero = jnp.zeros_like(dt)
+
+    def back(carry, xs):
+        W, A, b = carry
+        chief, x, u = xs
+        W_k, B_k = step_adjoint(model, dyn, dt, chief, x, u, W)
+        A = tuple(tuple(A[r][s] + B_k[r][0] * B_k[s][0] + B_k[r][1] * B_k[s][1]
+                        + B_k[r][2] * B_k[s][2] for s in range(r + 1)) for r in range(p))
+        b = tuple(b[r] + B_k[r][0] * u[0] + B_k[r][1] * u[1] + B_k[r][2] * u[2]
+                  for r in range(p))
+        return (W_k, A, b), B_k
+
+    init = (tuple(_split(W_N[r]) for r in range(p)),
+            tuple(tuple(zero for _ in range(r + 1)) for r in range(p)),
+            tuple(zero for _ in range(p)))
+    (_, A_rows, b_rows), B = jax.lax.scan(back, init, (chiefs, xs, U_seq), reverse=True)
+    A_acc = jnp.stack([jnp.stack([A_rows[max(r, s)][min(r, s)] for s in range(p)])
+                       for r in range(p)])
+    A_lam = jnp.moveaxis(-A_acc / r_k, -1, 0)  # (G, p, p)
+    rhs = jnp.moveaxis(dY - jnp.stack(b_rows), -1, 0)
+    nu, cond = jax.vmap(small_linalg.solve_and_cond1)(A_lam, rhs)
+    nu = jnp.moveaxis(nu, 0, -1)  # (p, G)
+    U_new = [sum(B[r][a] * nu[r] for r in range(p)) / r_k for a in range(3)]
+    return jnp.stack(U_new, axis=1), cond
+
