@@ -25,7 +25,7 @@ from jax.custom_batching import custom_vmap
 from . import _small_linalg as small_linalg
 from ._discrete import DiscreteMap
 from ._hill_kernel import STEP_ADJOINTS as HILL_SCHEMES
-from ._hill_kernel import hill_chunk_update
+from ._hill_kernel import hill_chunk_terminal, hill_chunk_update
 
 CHUNK = 64
 """Scenarios per chunk of the batch-last kernel."""
@@ -65,6 +65,17 @@ def rollout_last(fmap: DiscreteMap, x0, U, chiefs, dyn, dt):
 
     _, xs = jax.lax.scan(advance, x0, (chiefs, U))
     return jnp.concatenate([x0[None], xs])
+
+
+def terminal_last(fmap: DiscreteMap, U, x0, chiefs, dyn, dt):
+    """X_N (n, G) of G scenarios under `U` (N, m, G) from `x0` (n, G), batch last."""
+    step = jax.vmap(fmap.step, in_axes=-1, out_axes=-1)
+
+    def advance(x, cu):
+        chief, u = cu
+        return step(chief, x, u, dyn, dt), None
+
+    return jax.lax.scan(advance, x0, (chiefs, U))[0]
 
 
 def chunk_update(fmap: DiscreteMap, U, x0, dY, chiefs, dyn, dt, r_k):
@@ -116,24 +127,51 @@ def _from_chunks(x, size):
     return x.reshape((-1,) + x.shape[2:])[:size]
 
 
-def batched_update(fmap: DiscreteMap, single_update):
-    """`single_update(U, x0, dY, chiefs, dyn, dt, r_k) -> (U_new, cond)` for one scenario,
-    made to run `chunk_update` (batch last, chunked) when vmapped."""
+def batch_last(single, chunk_kernel):
+    """`single(*args) -> outputs` for one scenario, made to run `chunk_kernel(*args)` (every
+    argument and output with the batch as its last axis, `CHUNK` scenarios at a time) when
+    vmapped (`jax.custom_batching.custom_vmap`). Unbatched arguments are broadcast."""
 
     @custom_vmap
-    def update(U, x0, dY, chiefs, dyn, dt, r_k):
-        return single_update(U, x0, dY, chiefs, dyn, dt, r_k)
+    def fn(*args):
+        return single(*args)
 
-    @update.def_vmap
+    @fn.def_vmap
     def rule(axis_size, in_batched, *args):
         args = jax.tree.map(
             lambda a, batched: a if batched else jnp.broadcast_to(a, (axis_size,) + a.shape),
             args, tuple(in_batched))
         chunk = min(CHUNK, axis_size)
         chunked = jax.tree.map(lambda a: _to_chunks(a, axis_size, chunk), args)
-        hill = fmap.model.second_order and fmap.scheme in HILL_SCHEMES
-        kernel = hill_chunk_update if hill else chunk_update
-        U_new, cond = jax.lax.map(lambda a: kernel(fmap, *a), chunked)
-        return (_from_chunks(U_new, axis_size), _from_chunks(cond, axis_size)), (True, True)
+        out = jax.lax.map(lambda a: chunk_kernel(*a), chunked)
+        out = jax.tree.map(lambda o: _from_chunks(o, axis_size), out)
+        return out, jax.tree.map(lambda _: True, out)
 
-    return update
+    return fn
+
+
+def batched_update(fmap: DiscreteMap, single_update):
+    """`single_update(U, x0, dY, chiefs, dyn, dt, r_k) -> (U_new, cond)` for one scenario,
+    made to run `chunk_update` (batch last, chunked) when vmapped: `hill_chunk_update` for
+    the second-order models under the Euler map."""
+    kernel = hill_chunk_update if _hill(fmap) else chunk_update
+    return batch_last(single_update, lambda *args: kernel(fmap, *args))
+
+
+def batched_terminal(fmap: DiscreteMap):
+    """`terminal(U, x0, chiefs, dyn, dt) -> Y_N = h(X_N)`, the discrete map's terminal output
+    under `U`, made to run batch last (chunked) when vmapped."""
+    rollout = hill_chunk_terminal if _hill(fmap) else terminal_last
+
+    def single(U, x0, chiefs, dyn, dt):
+        return fmap.model.to_hill(fmap.terminal(x0, U, dyn, dt, chiefs), dyn)
+
+    def chunk(U, x0, chiefs, dyn, dt):
+        x_N = rollout(fmap, U, x0, chiefs, dyn, dt)
+        return jax.vmap(fmap.model.to_hill, in_axes=-1, out_axes=-1)(x_N, dyn)
+
+    return batch_last(single, chunk)
+
+
+def _hill(fmap: DiscreteMap) -> bool:
+    return fmap.model.second_order and fmap.scheme in HILL_SCHEMES

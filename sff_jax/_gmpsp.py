@@ -26,6 +26,8 @@ import equinox as eqx
 import jax
 import jax.numpy as jnp
 
+from . import _batch_last
+from ._batch_last import solve_update
 from ._discrete import DiscreteMap
 from ._models import MODELS, Model
 from ._mpsp import DEFAULT_OPTIONS, initial_guess
@@ -60,6 +62,20 @@ def fixed_step_rollout(model: Model, params, x0, U, dt, method: str, chiefs):
     return jnp.concatenate([x0[None], xs])
 
 
+def fixed_step_rollout_last(model: Model, U, x0, chiefs, dyn, dt, method: str):
+    """`fixed_step_rollout` for G scenarios, batch last: `U` (N, m, G), `x0` (n, G),
+    `chiefs` leaves (N, s, G), `dyn` leaves (G,), `dt` (G,) → states (N+1, n, G)."""
+    field = jax.vmap(lambda c, y, u, d: model.field(c, y, u, d), in_axes=-1, out_axes=-1)
+
+    def step(x, chief_u):
+        chief, u = chief_u
+        x_next = rk_step(lambda c, y: field(c, y, u, dyn), chief, x, dt, method)
+        return x_next, x_next
+
+    _, xs = jax.lax.scan(step, x0, (chiefs, U))
+    return jnp.concatenate([x0[None], xs])
+
+
 def _adjoint_rhs(model: Model, params, chief, y, u):
     """(Ẋ, Ẇ, Ṡ) = (f, −W∂f/∂X, −W∂f/∂U), the rows of W pulled back by one `jax.vjp`; time
     runs backward, so S accumulates ∫ W ∂f/∂U over the interval."""
@@ -74,7 +90,11 @@ def gmpsp_sensitivities(model: Model, params: ScenarioParams, U, states, method:
     """B_k (N, 6, 3) from the backward adjoint over each ZOH interval: one `method` step per
     interval using the backward stage `chiefs` (`_stage_chiefs`), or, with
     `method="adaptive"`, diffrax's adaptive Dopri8 with `integrator`'s tolerances."""
-    dyn, dt = params.dynamics, params.dt
+    return _sensitivities(model, params.dynamics, params.dt, U, states, method, chiefs,
+                          integrator)
+
+
+def _sensitivities(model: Model, dyn, dt, U, states, method: str, chiefs, integrator):
     W_N = jax.jacfwd(model.to_hill)(states[-1], dyn)
     ks = jnp.arange(U.shape[0], dtype=jnp.float64)
 
@@ -98,16 +118,43 @@ def gmpsp_sensitivities(model: Model, params: ScenarioParams, U, states, method:
     return B
 
 
+def gmpsp_chunk_update(model: Model, method: str, U, states, dY, chiefs, dyn, dt, r_k):
+    """One G-MPSP update for G scenarios with the batch as the last axis of every array (the
+    layout of `sff_jax._batch_last`): `U` (N, m, G), `states` (N+1, n, G), `dY` (p, G),
+    `chiefs` leaves (N, s, G), `dyn` leaves (G,), `dt`, `r_k` (G,). The same backward adjoint
+    as `gmpsp_sensitivities` (fixed-step `method`), its right-hand side vmapped over the last
+    axis, so a step's arithmetic runs over all G scenarios at once instead of over the six
+    entries of one state. **Returns:** U_new (N, m, G), cond₁(A_λ) (G,)."""
+    rhs = jax.vmap(lambda c, y, u, d: _adjoint_rhs(model, d, c, y, u), in_axes=-1,
+                   out_axes=-1)
+    W_N = jax.vmap(jax.jacfwd(model.to_hill), in_axes=-1, out_axes=-1)(states[-1], dyn)
+
+    def back(W, xs):
+        u, x_next, chief = xs
+        y0 = (x_next, W, jnp.zeros((W.shape[0],) + u.shape))
+        _, W_k, S = rk_step(lambda c, y: rhs(c, y, u, dyn), chief, y0, -dt, method)
+        return W_k, S
+
+    _, B = jax.lax.scan(back, W_N, (U, states[1:], chiefs), reverse=True)  # (N, p, m, G)
+    A_acc = (B[:, :, None] * B[:, None]).sum(axis=(0, 3))
+    b_acc = (B * U[:, None]).sum(axis=(0, 2))
+    return solve_update(B, U, dY, r_k, A_acc, b_acc)
+
+
 @eqx.filter_jit
 def solve_gmpsp(params: ScenarioParams, *, model: str = "truth", guess: str = "lqr",
                 controls0=None, options: IterationOptions = DEFAULT_OPTIONS,
                 forward: str = "dopri8", adjoint: str = "bosh3",
-                rtol: float = 1e-12, atol: float = 1e-12, verify: bool = True) -> Solution:
+                rtol: float = 1e-12, atol: float = 1e-12, batch_last: bool = True,
+                verify: bool = True) -> Solution:
     """G-MPSP solve: same problem and stopping rules as `solve_mpsp`, with the plant's
     continuous dynamics integrated over each control interval instead of a discrete map.
 
     `forward` / `adjoint`: the tableau taking one step per control interval ("dopri8",
     "dopri5", "tsit5", "bosh3"), or "adaptive" (diffrax adaptive Dopri8 with `rtol`/`atol`).
+    Under `jax.vmap`, the fixed-step forward and adjoint run batch last
+    (`fixed_step_rollout_last`, `gmpsp_chunk_update`; `batch_last=False`: plain vmap of the
+    one-scenario code, same results to rounding).
     `verify=False` skips the truth-plant re-simulation (truth errors NaN; for timing).
     """
     for name, value in (("forward", forward), ("adjoint", adjoint)):
@@ -124,17 +171,33 @@ def solve_gmpsp(params: ScenarioParams, *, model: str = "truth", guess: str = "l
                   else _stage_chiefs(m, dyn, n, dt, adjoint, True))
     integrator = Integrator(rtol=rtol, atol=atol, throw=False)
 
+    def single_rollout(U, x0, chiefs, dyn, dt):
+        return fixed_step_rollout(m, dyn, x0, U, dt, forward, chiefs)
+
+    rollout = (_batch_last.batch_last(
+        single_rollout, lambda *a: fixed_step_rollout_last(m, *a, method=forward))
+        if batch_last else single_rollout)
+
     def evaluate(U):
         if forward == "adaptive":
             states = simulate(m, dyn, x0_hill, U, dt, rtol=rtol, atol=atol,
                               throw=False).model_states
         else:
-            states = fixed_step_rollout(m, dyn, x0, U, dt, forward, fwd_chiefs)
+            states = rollout(U, x0, fwd_chiefs, dyn, dt)
         return states, m.to_hill(states[-1], dyn)
 
+    def single_update(U, states, dY, adj_chiefs, dyn, dt, r_k):
+        B = _sensitivities(m, dyn, dt, U, states, adjoint, adj_chiefs, integrator)
+        return closed_form_update(B, U, dY, r_k)
+
+    # Under vmap, a fixed-step adjoint runs batch last (`sff_jax._batch_last.batch_last`).
+    batched = (single_update if adjoint == "adaptive" or not batch_last
+               else _batch_last.batch_last(
+                   single_update, lambda *a: gmpsp_chunk_update(m, adjoint, *a)))
+    r_k = dt * params.r_weight
+
     def update(U, states, dY):
-        B = gmpsp_sensitivities(m, params, U, states, adjoint, adj_chiefs, integrator)
-        return closed_form_update(B, U, dY, dt * params.r_weight)
+        return batched(U, states, dY, adj_chiefs, dyn, dt, r_k)
 
     result = iterate(U0, evaluate, update, target_state(params), dt, options)
     hill = jax.vmap(m.to_hill, in_axes=(0, None))(result.model_states, dyn)

@@ -81,18 +81,27 @@ STEP_ADJOINTS = {"euler": euler_step_adjoint}
 """The discrete maps this kernel handles (see the module docstring for RK4)."""
 
 
-def euler_rollout(model, params, dt, x0: tuple, U: tuple, chiefs) -> tuple:
+def euler_rollout(model, params, dt, x0: tuple, U: tuple, chiefs, history: bool = True):
     """X_0…X_{N−1} and X_N of the Euler map (eq. Euler_EQN3) as component tuples: six
-    arrays (N, G) and six (G,), from `x0` (six (G,)) under `U` (three (N, G))."""
+    arrays (N, G) (None with `history=False`) and six (G,), from `x0` (six (G,)) under `U`
+    (three (N, G))."""
 
     def advance(x, cu):
         (chief,), u = cu
         a = model.acceleration(chief, x, params)
         f = (x[1], a[0] + u[0], x[3], a[1] + u[1], x[5], a[2] + u[2])
-        return tuple(xi + dt * fi for xi, fi in zip(x, f, strict=True)), x
+        return tuple(xi + dt * fi for xi, fi in zip(x, f, strict=True)), x if history else None
 
     x_N, xs = jax.lax.scan(advance, x0, (chiefs, U))
     return xs, x_N
+
+
+def hill_chunk_terminal(fmap: DiscreteMap, U, x0, chiefs, dyn, dt):
+    """X_N (6, G) of G scenarios under `U` (N, 3, G) from `x0` (6, G), Euler map, batch last
+    (component tuples inside the loop)."""
+    U_seq = tuple(U[:, i] for i in range(U.shape[1]))
+    _, x_N = euler_rollout(fmap.model, dyn, dt, _split(x0), U_seq, chiefs, history=False)
+    return jnp.stack(x_N)
 
 
 def hill_chunk_update(fmap: DiscreteMap, U, x0, dY, chiefs, dyn, dt, r_k):

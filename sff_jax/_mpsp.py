@@ -11,7 +11,7 @@ import equinox as eqx
 import jax
 import jax.numpy as jnp
 
-from ._batch_last import batched_update
+from ._batch_last import batched_terminal, batched_update
 from ._discrete import DiscreteMap
 from ._lqr import lqr_tracker
 from ._models import MODELS
@@ -97,8 +97,12 @@ def solve_mpsp(params: ScenarioParams, *, model: str = "truth", scheme: str = "r
     # The iteration carries only the controls: each update rolls the states out again (inside
     # the batched kernel, one chunk of scenarios at a time, where they stay in cache), and
     # the evaluation needs only X_N.
+    terminal = (batched_terminal(fmap) if batch_last
+                else lambda U, x0, chiefs, dyn, dt: fmap.model.to_hill(
+                    fmap.terminal(x0, U, dyn, dt, chiefs), dyn))
+
     def evaluate(U):
-        return (), fmap.model.to_hill(fmap.terminal(x0, U, dyn, params.dt, chiefs), dyn)
+        return (), terminal(U, x0, chiefs, dyn, params.dt)
 
     def single_update(U, x0, dY, chiefs, dyn, dt, r_k):
         states = fmap.rollout(x0, U, dyn, dt, chiefs)

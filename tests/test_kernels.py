@@ -129,3 +129,15 @@ def test_hill_kernel_equals_plain_vmap_on_hcw(monkeypatch):
     np.testing.assert_array_equal(fast.iterations, plain.iterations)
     scale = float(jnp.max(jnp.abs(plain.controls)))
     np.testing.assert_allclose(fast.controls, plain.controls, rtol=0, atol=1e-12 * scale)
+
+
+def test_batch_last_gmpsp_equals_plain_vmap_with_padding(monkeypatch):
+    monkeypatch.setattr(_batch_last, "CHUNK", 2)
+    _, batch = _batch(3)
+    fast = jax.vmap(lambda q: solve_gmpsp(q, model="kepler"))(batch)
+    plain = jax.vmap(lambda q: solve_gmpsp(q, model="kepler", batch_last=False))(batch)
+    assert np.all(np.asarray(fast.status) == sj.Status.CONVERGED)
+    np.testing.assert_array_equal(fast.iterations, plain.iterations)
+    scale = float(jnp.max(jnp.abs(plain.controls)))
+    np.testing.assert_allclose(fast.controls, plain.controls, rtol=0, atol=1e-12 * scale)
+    np.testing.assert_allclose(fast.effort, plain.effort, rtol=1e-12)
