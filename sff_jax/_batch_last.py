@@ -18,6 +18,8 @@ second-order Hill models under the Euler map, the acceleration-rows kernel of
 are the same sums in another order (agreement to rounding, tested).
 """
 
+from typing import ClassVar
+
 import jax
 import jax.numpy as jnp
 from jax.custom_batching import custom_vmap
@@ -26,6 +28,7 @@ from . import _small_linalg as small_linalg
 from ._discrete import DiscreteMap
 from ._hill_kernel import STEP_ADJOINTS as HILL_SCHEMES
 from ._hill_kernel import hill_chunk_terminal, hill_chunk_update
+from ._models import Model
 
 CHUNK = 64
 """Scenarios per chunk of the batch-last kernel."""
@@ -53,10 +56,41 @@ def solve_update(B, U, dY, r_k, A_acc, b_acc):
     return U_new, cond
 
 
+def field_last(model):
+    """The model's vector field for G scenarios at once, batch last: `(chief, X (n, G),
+    U (m, G), params) -> Ẋ (n, G)`. For the second-order Hill models it is written from
+    `model.acceleration`, which broadcasts over the batch (one stack of the six rows); for
+    others, the field vmapped over the last axis."""
+    if model.second_order:
+        def field(chief, X, U, params):
+            a = model.acceleration(chief, tuple(X[i] for i in range(6)), params)
+            return jnp.stack([X[1], a[0] + U[0], X[3], a[1] + U[1], X[5], a[2] + U[2]])
+
+        return field
+    return jax.vmap(model.field, in_axes=-1, out_axes=-1)
+
+
+def step_last(fmap: DiscreteMap):
+    """`fmap.step` for G scenarios at once, batch last, on `field_last`."""
+    return DiscreteMap(_BatchLastModel(fmap.model), fmap.scheme).step
+
+
+class _BatchLastModel(Model):
+    """A model whose `field` is `field_last(model)` (the discrete map's stages unchanged)."""
+
+    inner: Model
+    name: ClassVar[str] = "batch-last"
+    state_dim: ClassVar[int] = 0
+    description: ClassVar[str] = "batch-last view of a model"
+
+    def field(self, chief, x, U, params):
+        return field_last(self.inner)(chief, x, U, params)
+
+
 def rollout_last(fmap: DiscreteMap, x0, U, chiefs, dyn, dt):
     """States X_0…X_N (N+1, n, G) of G scenarios, batch last, from `x0` (n, G) under `U`
     (N, m, G)."""
-    step = jax.vmap(fmap.step, in_axes=-1, out_axes=-1)
+    step = step_last(fmap)
 
     def advance(x, cu):
         chief, u = cu
@@ -69,7 +103,7 @@ def rollout_last(fmap: DiscreteMap, x0, U, chiefs, dyn, dt):
 
 def terminal_last(fmap: DiscreteMap, U, x0, chiefs, dyn, dt):
     """X_N (n, G) of G scenarios under `U` (N, m, G) from `x0` (n, G), batch last."""
-    step = jax.vmap(fmap.step, in_axes=-1, out_axes=-1)
+    step = step_last(fmap)
 
     def advance(x, cu):
         chief, u = cu
@@ -90,7 +124,7 @@ def chunk_update(fmap: DiscreteMap, U, x0, dY, chiefs, dyn, dt, r_k):
     """
     states = rollout_last(fmap, x0, U, chiefs, dyn, dt)
     n, m, G = states.shape[1], U.shape[1], U.shape[-1]
-    step = jax.vmap(fmap.step, in_axes=-1, out_axes=-1)
+    step = step_last(fmap)
     W_N = jax.vmap(jax.jacfwd(fmap.model.to_hill), in_axes=-1, out_axes=-1)(states[-1], dyn)
     basis = jnp.eye(n + m)
     tangent_x = jnp.broadcast_to(basis[:, :n, None], (n + m, n, G))

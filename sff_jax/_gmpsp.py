@@ -29,6 +29,7 @@ import jax.numpy as jnp
 from . import _batch_last
 from ._batch_last import solve_update
 from ._discrete import DiscreteMap
+from ._hill_kernel import hill_gmpsp_chunk_update
 from ._models import MODELS, Model
 from ._mpsp import DEFAULT_OPTIONS, initial_guess
 from ._params import ScenarioParams
@@ -65,7 +66,7 @@ def fixed_step_rollout(model: Model, params, x0, U, dt, method: str, chiefs):
 def fixed_step_rollout_last(model: Model, U, x0, chiefs, dyn, dt, method: str):
     """`fixed_step_rollout` for G scenarios, batch last: `U` (N, m, G), `x0` (n, G),
     `chiefs` leaves (N, s, G), `dyn` leaves (G,), `dt` (G,) → states (N+1, n, G)."""
-    field = jax.vmap(lambda c, y, u, d: model.field(c, y, u, d), in_axes=-1, out_axes=-1)
+    field = _batch_last.field_last(model)
 
     def step(x, chief_u):
         chief, u = chief_u
@@ -76,11 +77,13 @@ def fixed_step_rollout_last(model: Model, U, x0, chiefs, dyn, dt, method: str):
     return jnp.concatenate([x0[None], xs])
 
 
-def _adjoint_rhs(model: Model, params, chief, y, u):
+def _adjoint_rhs(model: Model, params, chief, y, u, field=None):
     """(Ẋ, Ẇ, Ṡ) = (f, −W∂f/∂X, −W∂f/∂U), the rows of W pulled back by one `jax.vjp`; time
-    runs backward, so S accumulates ∫ W ∂f/∂U over the interval."""
+    runs backward, so S accumulates ∫ W ∂f/∂U over the interval. `field`: the vector field
+    (default `model.field`; the batch-last kernel passes `field_last`)."""
     x, W, _ = y
-    fx, pullback = jax.vjp(lambda xx, uu: model.field(chief, xx, uu, params), x, u)
+    field = model.field if field is None else field
+    fx, pullback = jax.vjp(lambda xx, uu: field(chief, xx, uu, params), x, u)
     Wfx, Wfu = jax.vmap(pullback)(W)
     return fx, -Wfx, -Wfu
 
@@ -125,8 +128,10 @@ def gmpsp_chunk_update(model: Model, method: str, U, states, dY, chiefs, dyn, dt
     as `gmpsp_sensitivities` (fixed-step `method`), its right-hand side vmapped over the last
     axis, so a step's arithmetic runs over all G scenarios at once instead of over the six
     entries of one state. **Returns:** U_new (N, m, G), cond₁(A_λ) (G,)."""
-    rhs = jax.vmap(lambda c, y, u, d: _adjoint_rhs(model, d, c, y, u), in_axes=-1,
-                   out_axes=-1)
+    field = _batch_last.field_last(model)
+
+    def rhs(c, y, u, d):
+        return _adjoint_rhs(model, d, c, y, u, field)
     W_N = jax.vmap(jax.jacfwd(model.to_hill), in_axes=-1, out_axes=-1)(states[-1], dyn)
 
     def back(W, xs):
@@ -190,10 +195,12 @@ def solve_gmpsp(params: ScenarioParams, *, model: str = "truth", guess: str = "l
         B = _sensitivities(m, dyn, dt, U, states, adjoint, adj_chiefs, integrator)
         return closed_form_update(B, U, dY, r_k)
 
-    # Under vmap, a fixed-step adjoint runs batch last (`sff_jax._batch_last.batch_last`).
+    # Under vmap, a fixed-step adjoint runs batch last (`sff_jax._batch_last.batch_last`),
+    # with the acceleration-rows structure for the second-order Hill models.
+    chunk_kernel = hill_gmpsp_chunk_update if m.second_order else gmpsp_chunk_update
     batched = (single_update if adjoint == "adaptive" or not batch_last
                else _batch_last.batch_last(
-                   single_update, lambda *a: gmpsp_chunk_update(m, adjoint, *a)))
+                   single_update, lambda *a: chunk_kernel(m, adjoint, *a)))
     r_k = dt * params.r_weight
 
     def update(U, states, dY):

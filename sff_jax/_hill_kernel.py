@@ -9,7 +9,8 @@ component; the chief quantities enter as constants), and the products with the s
 rows W are written out with that structure (thesis eq. b_coeff). For the Euler map (eq.
 Euler_EQN3), F = X + Δt f, so B_k = Δt W_{k+1}[:, acc] and W_k = W_{k+1} + Δt W_{k+1} ∂f/∂X.
 The sums A = Σ B_kB_kᵀ and b = Σ B_kU_k of eq. MPSP_CNTRL accumulate in the same reverse
-scan.
+scan. G-MPSP's backward adjoint (thesis ch. 7) gets the same treatment:
+Ẇ = −W∂f/∂X = −W·[kinematic rows; J] and Ṡ = −W∂f/∂U = −W[:, acc] (`hill_adjoint_rhs`).
 
 Layout: a state is a tuple of six arrays of shape (G,) (G scenarios of a chunk), W a tuple of
 rows of such tuples, and no loop body ever stacks them into one array. On XLA:CPU a stacked
@@ -30,6 +31,7 @@ import jax.numpy as jnp
 
 from . import _small_linalg as small_linalg
 from ._discrete import DiscreteMap
+from ._rk import rk_step
 
 ACC = (1, 3, 5)
 """Indices of the acceleration rows (ẍ, ÿ, z̈) in the Hill state [x, ẋ, y, ẏ, z, ż]."""
@@ -134,6 +136,13 @@ def hill_chunk_update(fmap: DiscreteMap, U, x0, dY, chiefs, dyn, dt, r_k):
             tuple(tuple(zero for _ in range(r + 1)) for r in range(p)),
             tuple(zero for _ in range(p)))
     (_, A_rows, b_rows), B = jax.lax.scan(back, init, (chiefs, xs, U_seq), reverse=True)
+    return _closed_form(B, A_rows, b_rows, dY, r_k)
+
+
+def _closed_form(B, A_rows, b_rows, dY, r_k):
+    """Eq. MPSP_CNTRL from B (rows of three (N, G) arrays) and the accumulated lower triangle
+    of A = Σ B_kB_kᵀ and b = Σ B_kU_k. **Returns:** U_new (N, 3, G), cond₁(A_λ) (G,)."""
+    p = len(b_rows)
     A_acc = jnp.stack([jnp.stack([A_rows[max(r, s)][min(r, s)] for s in range(p)])
                        for r in range(p)])
     A_lam = jnp.moveaxis(-A_acc / r_k, -1, 0)  # (G, p, p)
@@ -143,3 +152,46 @@ def hill_chunk_update(fmap: DiscreteMap, U, x0, dY, chiefs, dyn, dt, r_k):
     U_new = [sum(B[r][a] * nu[r] for r in range(p)) / r_k for a in range(3)]
     return jnp.stack(U_new, axis=1), cond
 
+def hill_adjoint_rhs(model, params, chief, y):
+    """(Ẋ, Ẇ, Ṡ) = (f, −W∂f/∂X, −W∂f/∂U) of G-MPSP's backward adjoint (see
+    `sff_jax._gmpsp._adjoint_rhs`) for a second-order model, on component tuples:
+    ∂f/∂X = [kinematic rows; J] with J from `acceleration_jacobian`, ∂f/∂U = [0; I]. The
+    control does not enter the adjoint terms; it enters Ẋ, so `y` carries it (`u`)."""
+    x, W, _, u = y
+    a = model.acceleration(chief, x, params)
+    f = (x[1], a[0] + u[0], x[3], a[1] + u[1], x[5], a[2] + u[2])
+    J = acceleration_jacobian(model, chief, x, params)
+    WJ = rows_times_field_jacobian(W, J)
+    zero_u = tuple(jnp.zeros_like(v) for v in u)
+    return (f, tuple(tuple(-v for v in row) for row in WJ),
+            tuple(tuple(-row[i] for i in ACC) for row in W), zero_u)
+
+
+def hill_gmpsp_chunk_update(model, method: str, U, states, dY, chiefs, dyn, dt, r_k):
+    """`sff_jax._gmpsp.gmpsp_chunk_update` for a second-order model: the same backward
+    adjoint (one `method` step per interval, state re-anchored at X_{k+1}), with the
+    structured right-hand side `hill_adjoint_rhs` on component tuples."""
+    n = states.shape[1]
+    W_N = jax.vmap(jax.jacfwd(model.to_hill), in_axes=-1, out_axes=-1)(states[-1], dyn)
+    p = W_N.shape[0]
+    zero = jnp.zeros_like(dt)
+    U_seq = tuple(U[:, i] for i in range(U.shape[1]))
+    x_next = tuple(states[1:, i] for i in range(n))
+
+    def back(carry, xs):
+        W, A, b = carry
+        u, x1, chief = xs
+        y0 = (x1, W, tuple(tuple(zero for _ in range(3)) for _ in range(p)), u)
+        _, W_k, B_k, _ = rk_step(lambda c, y: hill_adjoint_rhs(model, dyn, c, y), chief, y0,
+                                 -dt, method)
+        A = tuple(tuple(A[r][s] + B_k[r][0] * B_k[s][0] + B_k[r][1] * B_k[s][1]
+                        + B_k[r][2] * B_k[s][2] for s in range(r + 1)) for r in range(p))
+        b = tuple(b[r] + B_k[r][0] * u[0] + B_k[r][1] * u[1] + B_k[r][2] * u[2]
+                  for r in range(p))
+        return (W_k, A, b), B_k
+
+    init = (tuple(_split(W_N[r]) for r in range(p)),
+            tuple(tuple(zero for _ in range(r + 1)) for r in range(p)),
+            tuple(zero for _ in range(p)))
+    (_, A_rows, b_rows), B = jax.lax.scan(back, init, (U_seq, x_next, chiefs), reverse=True)
+    return _closed_form(B, A_rows, b_rows, dY, r_k)
