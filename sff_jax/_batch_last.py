@@ -11,11 +11,17 @@ into a few vectorised loops. The batch is cut into chunks of `CHUNK` scenarios (
 copies of the last one) so that one step's arrays stay in the first-level cache; chunks run
 one after another (`lax.map`).
 
-`batched_update` wraps the one-scenario update with `jax.custom_batching.custom_vmap`: called
-for one scenario it is the one-scenario code; under `vmap` it runs this kernel, or, for the
-second-order Hill models under the Euler map, the acceleration-rows kernel of
-`sff_jax._hill_kernel`. The results
-are the same sums in another order (agreement to rounding, tested).
+`batch_last(single, chunk_kernel)` wraps any one-scenario function with
+`jax.custom_batching.custom_vmap`: called for one scenario it is the one-scenario code; under
+`vmap` it runs the chunk kernel. `batched_update` is MPSP's update this way (this kernel, or,
+for the second-order Hill models under the Euler map, the acceleration-rows kernel of
+`sff_jax._hill_kernel`), `batched_terminal` its evaluation of Y_N; G-MPSP's forward rollout
+and adjoint use the same wrapper. The results are the same sums in another order (agreement
+to rounding, tested).
+
+Each update rolls the states out again inside its chunk (`rollout_last`) instead of taking
+them from the iteration's carry: the (batch, N+1, n) history then never crosses main memory
+in the batch-first layout and back.
 """
 
 from typing import ClassVar
