@@ -119,24 +119,35 @@ def hill_chunk_update(fmap: DiscreteMap, U, x0, dY, chiefs, dyn, dt, r_k):
     U_seq = tuple(U[:, i] for i in range(U.shape[1]))
     xs, x_N = euler_rollout(model, dyn, dt, _split(x0), U_seq, chiefs)
     W_N = jax.vmap(jax.jacfwd(model.to_hill), in_axes=-1, out_axes=-1)(jnp.stack(x_N), dyn)
-    p = W_N.shape[0]
     zero = jnp.zeros_like(dt)
 
     def back(carry, xs):
         W, A, b = carry
         chief, x, u = xs
         W_k, B_k = step_adjoint(model, dyn, dt, chief, x, u, W)
-        A = tuple(tuple(A[r][s] + B_k[r][0] * B_k[s][0] + B_k[r][1] * B_k[s][1]
-                        + B_k[r][2] * B_k[s][2] for s in range(r + 1)) for r in range(p))
-        b = tuple(b[r] + B_k[r][0] * u[0] + B_k[r][1] * u[1] + B_k[r][2] * u[2]
-                  for r in range(p))
-        return (W_k, A, b), B_k
+        return (W_k, *_accumulate(A, b, B_k, u)), B_k
 
-    init = (tuple(_split(W_N[r]) for r in range(p)),
-            tuple(tuple(zero for _ in range(r + 1)) for r in range(p)),
-            tuple(zero for _ in range(p)))
+    init = _initial_carry(W_N, zero)
     (_, A_rows, b_rows), B = jax.lax.scan(back, init, (chiefs, xs, U_seq), reverse=True)
     return _closed_form(B, A_rows, b_rows, dY, r_k)
+
+
+def _initial_carry(W_N, zero):
+    """(W_N as row tuples, zero lower triangle of A, zero b) for the reverse scans."""
+    p = W_N.shape[0]
+    return (tuple(_split(W_N[r]) for r in range(p)),
+            tuple(tuple(zero for _ in range(r + 1)) for r in range(p)),
+            tuple(zero for _ in range(p)))
+
+
+def _accumulate(A, b, B_k, u):
+    """A + B_kB_kᵀ (lower triangle) and b + B_kU_k (eq. MPSP_CNTRL's sums), row tuples."""
+    p = len(b)
+    A = tuple(tuple(A[r][s] + B_k[r][0] * B_k[s][0] + B_k[r][1] * B_k[s][1]
+                    + B_k[r][2] * B_k[s][2] for s in range(r + 1)) for r in range(p))
+    b = tuple(b[r] + B_k[r][0] * u[0] + B_k[r][1] * u[1] + B_k[r][2] * u[2]
+              for r in range(p))
+    return A, b
 
 
 def _closed_form(B, A_rows, b_rows, dY, r_k):
@@ -184,14 +195,8 @@ def hill_gmpsp_chunk_update(model, method: str, U, states, dY, chiefs, dyn, dt, 
         y0 = (x1, W, tuple(tuple(zero for _ in range(3)) for _ in range(p)), u)
         _, W_k, B_k, _ = rk_step(lambda c, y: hill_adjoint_rhs(model, dyn, c, y), chief, y0,
                                  -dt, method)
-        A = tuple(tuple(A[r][s] + B_k[r][0] * B_k[s][0] + B_k[r][1] * B_k[s][1]
-                        + B_k[r][2] * B_k[s][2] for s in range(r + 1)) for r in range(p))
-        b = tuple(b[r] + B_k[r][0] * u[0] + B_k[r][1] * u[1] + B_k[r][2] * u[2]
-                  for r in range(p))
-        return (W_k, A, b), B_k
+        return (W_k, *_accumulate(A, b, B_k, u)), B_k
 
-    init = (tuple(_split(W_N[r]) for r in range(p)),
-            tuple(tuple(zero for _ in range(r + 1)) for r in range(p)),
-            tuple(zero for _ in range(p)))
+    init = _initial_carry(W_N, zero)
     (_, A_rows, b_rows), B = jax.lax.scan(back, init, (U_seq, x_next, chiefs), reverse=True)
     return _closed_form(B, A_rows, b_rows, dY, r_k)
