@@ -19,7 +19,7 @@ for the second-order Hill models under the Euler map, the acceleration-rows kern
 and adjoint use the same wrapper. The results are the same sums in another order (agreement
 to rounding, tested).
 
-Each update rolls the states out again inside its chunk (`rollout_last`) instead of taking
+Each update rolls the states out again inside its chunk (`map_last`) instead of taking
 them from the iteration's carry: the (batch, N+1, n) history then never crosses main memory
 in the batch-first layout and back.
 """
@@ -33,7 +33,7 @@ from jax.custom_batching import custom_vmap
 from . import _small_linalg as small_linalg
 from ._discrete import DiscreteMap
 from ._hill_kernel import STEP_ADJOINTS as HILL_SCHEMES
-from ._hill_kernel import hill_chunk_terminal, hill_chunk_update
+from ._hill_kernel import hill_chunk_terminal, hill_chunk_update, second_order_field
 from ._models import Model
 
 CHUNK = 64
@@ -69,16 +69,22 @@ def field_last(model):
     others, the field vmapped over the last axis."""
     if model.second_order:
         def field(chief, X, U, params):
-            a = model.acceleration(chief, tuple(X[i] for i in range(6)), params)
-            return jnp.stack([X[1], a[0] + U[0], X[3], a[1] + U[1], X[5], a[2] + U[2]])
+            return jnp.stack(second_order_field(model, chief, tuple(X[i] for i in range(6)),
+                                                tuple(U[i] for i in range(3)), params))
 
         return field
     return jax.vmap(model.field, in_axes=-1, out_axes=-1)
 
 
-def step_last(fmap: DiscreteMap):
-    """`fmap.step` for G scenarios at once, batch last, on `field_last`."""
-    return DiscreteMap(_BatchLastModel(fmap.model), fmap.scheme).step
+def map_last(fmap: DiscreteMap) -> DiscreteMap:
+    """The discrete map on `field_last`: its `step`, `rollout` and `terminal` then take
+    arrays with the batch as the last axis (G scenarios at once)."""
+    return DiscreteMap(model_last(fmap.model), fmap.scheme)
+
+
+def model_last(model: Model) -> Model:
+    """`model` with `field_last` as its vector field (for code written on `Model.field`)."""
+    return _BatchLastModel(model)
 
 
 class _BatchLastModel(Model):
@@ -93,44 +99,25 @@ class _BatchLastModel(Model):
         return field_last(self.inner)(chief, x, U, params)
 
 
-def rollout_last(fmap: DiscreteMap, x0, U, chiefs, dyn, dt):
-    """States X_0…X_N (N+1, n, G) of G scenarios, batch last, from `x0` (n, G) under `U`
-    (N, m, G)."""
-    step = step_last(fmap)
-
-    def advance(x, cu):
-        chief, u = cu
-        x_next = step(chief, x, u, dyn, dt)
-        return x_next, x_next
-
-    _, xs = jax.lax.scan(advance, x0, (chiefs, U))
-    return jnp.concatenate([x0[None], xs])
-
-
 def terminal_last(fmap: DiscreteMap, U, x0, chiefs, dyn, dt):
     """X_N (n, G) of G scenarios under `U` (N, m, G) from `x0` (n, G), batch last."""
-    step = step_last(fmap)
-
-    def advance(x, cu):
-        chief, u = cu
-        return step(chief, x, u, dyn, dt), None
-
-    return jax.lax.scan(advance, x0, (chiefs, U))[0]
+    return map_last(fmap).terminal(x0, U, dyn, dt, chiefs)
 
 
 def chunk_update(fmap: DiscreteMap, U, x0, dY, chiefs, dyn, dt, r_k):
     """One MPSP update for G scenarios, all arrays batch last: `U` (N, m, G), `x0` (n, G),
     `dY` (p, G), `chiefs` leaves (N, G), `dyn` leaves (G,), `dt` and `r_k` (G,).
 
-    The states under `U` by `rollout_last`; W_N = ∂h/∂X_N, then per step, in one reverse scan:
-    the columns of ∂F_k/∂X_k and ∂F_k/∂U_k by n + m JVPs, B_k = W_{k+1}∂F_k/∂U_k,
+    The states under `U` by `map_last(fmap).rollout`; W_N = ∂h/∂X_N, then per step, in one
+    reverse scan: the columns of ∂F_k/∂X_k and ∂F_k/∂U_k by n + m JVPs, B_k = W_{k+1}∂F_k/∂U_k,
     W_k = W_{k+1}∂F_k/∂X_k (thesis eq. b_coeff); then the sums A = Σ B_kB_kᵀ and
     b = Σ B_kU_k of eq. MPSP_CNTRL as fused reductions over k (accumulating them inside the
     scan was slower).
     """
-    states = rollout_last(fmap, x0, U, chiefs, dyn, dt)
+    fmap_last = map_last(fmap)
+    states = fmap_last.rollout(x0, U, dyn, dt, chiefs)
     n, m, G = states.shape[1], U.shape[1], U.shape[-1]
-    step = step_last(fmap)
+    step = fmap_last.step
     W_N = jax.vmap(jax.jacfwd(fmap.model.to_hill), in_axes=-1, out_axes=-1)(states[-1], dyn)
     basis = jnp.eye(n + m)
     tangent_x = jnp.broadcast_to(basis[:, :n, None], (n + m, n, G))
@@ -198,9 +185,10 @@ def batched_update(fmap: DiscreteMap, single_update):
     return batch_last(single_update, lambda *args: kernel(fmap, *args))
 
 
-def batched_terminal(fmap: DiscreteMap):
+def batched_terminal(fmap: DiscreteMap, batched: bool = True):
     """`terminal(U, x0, chiefs, dyn, dt) -> Y_N = h(X_N)`, the discrete map's terminal output
-    under `U`, made to run batch last (chunked) when vmapped."""
+    under `U`, made to run batch last (chunked) when vmapped (`batched=False`: the
+    one-scenario function alone)."""
     rollout = hill_chunk_terminal if _hill(fmap) else terminal_last
 
     def single(U, x0, chiefs, dyn, dt):
@@ -210,7 +198,7 @@ def batched_terminal(fmap: DiscreteMap):
         x_N = rollout(fmap, U, x0, chiefs, dyn, dt)
         return jax.vmap(fmap.model.to_hill, in_axes=-1, out_axes=-1)(x_N, dyn)
 
-    return batch_last(single, chunk)
+    return batch_last(single, chunk) if batched else single
 
 
 def _hill(fmap: DiscreteMap) -> bool:

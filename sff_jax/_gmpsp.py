@@ -66,15 +66,7 @@ def fixed_step_rollout(model: Model, params, x0, U, dt, method: str, chiefs):
 def fixed_step_rollout_last(model: Model, U, x0, chiefs, dyn, dt, method: str):
     """`fixed_step_rollout` for G scenarios, batch last: `U` (N, m, G), `x0` (n, G),
     `chiefs` leaves (N, s, G), `dyn` leaves (G,), `dt` (G,) → states (N+1, n, G)."""
-    field = _batch_last.field_last(model)
-
-    def step(x, chief_u):
-        chief, u = chief_u
-        x_next = rk_step(lambda c, y: field(c, y, u, dyn), chief, x, dt, method)
-        return x_next, x_next
-
-    _, xs = jax.lax.scan(step, x0, (chiefs, U))
-    return jnp.concatenate([x0[None], xs])
+    return fixed_step_rollout(_batch_last.model_last(model), dyn, x0, U, dt, method, chiefs)
 
 
 def _adjoint_rhs(model: Model, params, chief, y, u, field=None):

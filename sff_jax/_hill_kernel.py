@@ -42,6 +42,13 @@ def _split(a):
     return tuple(a[i] for i in range(a.shape[0]))
 
 
+def second_order_field(model, chief, X: tuple, u: tuple, params) -> tuple:
+    """f = (ẋ, a_x + u_x, ẏ, a_y + u_y, ż, a_z + u_z) of a second-order model as a component
+    tuple, from `model.acceleration` (broadcasts over trailing batch axes)."""
+    a = model.acceleration(chief, X, params)
+    return (X[1], a[0] + u[0], X[3], a[1] + u[1], X[5], a[2] + u[2])
+
+
 def acceleration_jacobian(model, chief, X: tuple, params) -> tuple:
     """J[a][j] = ∂a_a/∂X_j (3 × 6 nested tuples of arrays of X's shape), by one forward-mode
     product per state component (symbolic zeros where the acceleration does not depend on
@@ -90,8 +97,7 @@ def euler_rollout(model, params, dt, x0: tuple, U: tuple, chiefs, history: bool 
 
     def advance(x, cu):
         (chief,), u = cu
-        a = model.acceleration(chief, x, params)
-        f = (x[1], a[0] + u[0], x[3], a[1] + u[1], x[5], a[2] + u[2])
+        f = second_order_field(model, chief, x, u, params)
         return tuple(xi + dt * fi for xi, fi in zip(x, f, strict=True)), x if history else None
 
     x_N, xs = jax.lax.scan(advance, x0, (chiefs, U))
@@ -163,19 +169,16 @@ def _closed_form(B, A_rows, b_rows, dY, r_k):
     U_new = [sum(B[r][a] * nu[r] for r in range(p)) / r_k for a in range(3)]
     return jnp.stack(U_new, axis=1), cond
 
-def hill_adjoint_rhs(model, params, chief, y):
+def hill_adjoint_rhs(model, params, chief, y, u):
     """(Ẋ, Ẇ, Ṡ) = (f, −W∂f/∂X, −W∂f/∂U) of G-MPSP's backward adjoint (see
     `sff_jax._gmpsp._adjoint_rhs`) for a second-order model, on component tuples:
-    ∂f/∂X = [kinematic rows; J] with J from `acceleration_jacobian`, ∂f/∂U = [0; I]. The
-    control does not enter the adjoint terms; it enters Ẋ, so `y` carries it (`u`)."""
-    x, W, _, u = y
-    a = model.acceleration(chief, x, params)
-    f = (x[1], a[0] + u[0], x[3], a[1] + u[1], x[5], a[2] + u[2])
+    ∂f/∂X = [kinematic rows; J] with J from `acceleration_jacobian`, ∂f/∂U = [0; I]."""
+    x, W, _ = y
     J = acceleration_jacobian(model, chief, x, params)
     WJ = rows_times_field_jacobian(W, J)
-    zero_u = tuple(jnp.zeros_like(v) for v in u)
-    return (f, tuple(tuple(-v for v in row) for row in WJ),
-            tuple(tuple(-row[i] for i in ACC) for row in W), zero_u)
+    return (second_order_field(model, chief, x, u, params),
+            tuple(tuple(-v for v in row) for row in WJ),
+            tuple(tuple(-row[i] for i in ACC) for row in W))
 
 
 def hill_gmpsp_chunk_update(model, method: str, U, states, dY, chiefs, dyn, dt, r_k):
@@ -192,9 +195,9 @@ def hill_gmpsp_chunk_update(model, method: str, U, states, dY, chiefs, dyn, dt, 
     def back(carry, xs):
         W, A, b = carry
         u, x1, chief = xs
-        y0 = (x1, W, tuple(tuple(zero for _ in range(3)) for _ in range(p)), u)
-        _, W_k, B_k, _ = rk_step(lambda c, y: hill_adjoint_rhs(model, dyn, c, y), chief, y0,
-                                 -dt, method)
+        y0 = (x1, W, tuple(tuple(zero for _ in range(3)) for _ in range(p)))
+        _, W_k, B_k = rk_step(lambda c, y: hill_adjoint_rhs(model, dyn, c, y, u), chief, y0,
+                              -dt, method)
         return (W_k, *_accumulate(A, b, B_k, u)), B_k
 
     init = _initial_carry(W_N, zero)

@@ -97,9 +97,7 @@ def solve_mpsp(params: ScenarioParams, *, model: str = "truth", scheme: str = "r
     # The iteration carries only the controls: each update rolls the states out again (inside
     # the batched kernel, one chunk of scenarios at a time, where they stay in cache), and
     # the evaluation needs only X_N.
-    terminal = (batched_terminal(fmap) if batch_last
-                else lambda U, x0, chiefs, dyn, dt: fmap.model.to_hill(
-                    fmap.terminal(x0, U, dyn, dt, chiefs), dyn))
+    terminal = batched_terminal(fmap, batched=batch_last)
 
     def evaluate(U):
         return (), terminal(U, x0, chiefs, dyn, params.dt)
