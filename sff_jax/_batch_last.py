@@ -30,10 +30,9 @@ import jax
 import jax.numpy as jnp
 from jax.custom_batching import custom_vmap
 
-from . import _small_linalg as small_linalg
 from ._discrete import DiscreteMap
 from ._hill_kernel import STEP_ADJOINTS as HILL_SCHEMES
-from ._hill_kernel import hill_chunk_terminal, hill_chunk_update, second_order_field
+from ._hill_kernel import hill_chunk_terminal, hill_chunk_update, second_order_field, solve_update
 from ._models import Model
 
 CHUNK = 64
@@ -47,19 +46,6 @@ def matmul_last(a, b):
     for i in range(1, a.shape[1]):
         out = out + a[:, i, None, :] * b[None, i, :, :]
     return out
-
-
-def solve_update(B, U, dY, r_k, A_acc, b_acc):
-    """The closed-form update (thesis eq. MPSP_CNTRL) from the accumulated sums, batch last.
-
-    `B` (N, p, m, G) sensitivities, `U` (N, m, G), `dY` (p, G), `r_k` (G,), `A_acc` (p, p, G)
-    = Σ_k B_kB_kᵀ, `b_acc` (p, G) = Σ_k B_kU_k. **Returns:** U_new (N, m, G), cond₁(A_λ) (G,).
-    """
-    A_lam = jnp.moveaxis(-A_acc / r_k, -1, 0)  # (G, p, p)
-    rhs = jnp.moveaxis(dY - b_acc, -1, 0)
-    nu, cond = jax.vmap(small_linalg.solve_and_cond1)(A_lam, rhs)
-    U_new = (B * jnp.moveaxis(nu, 0, -1)[None, :, None, :]).sum(axis=1) / r_k
-    return U_new, cond
 
 
 def field_last(model):
@@ -136,7 +122,7 @@ def chunk_update(fmap: DiscreteMap, U, x0, dY, chiefs, dyn, dt, r_k):
     _, B = jax.lax.scan(back, W_N, (chiefs, states[:-1], U), reverse=True)  # (N, p, m, G)
     A_acc = (B[:, :, None] * B[:, None]).sum(axis=(0, 3))
     b_acc = (B * U[:, None]).sum(axis=(0, 2))
-    return solve_update(B, U, dY, r_k, A_acc, b_acc)
+    return solve_update(B, dY, r_k, A_acc, b_acc)
 
 
 def _to_chunks(x, size, chunk):

@@ -27,9 +27,8 @@ import jax
 import jax.numpy as jnp
 
 from . import _batch_last
-from ._batch_last import solve_update
 from ._discrete import DiscreteMap
-from ._hill_kernel import hill_gmpsp_chunk_update
+from ._hill_kernel import hill_gmpsp_chunk_update, solve_update
 from ._models import MODELS, Model
 from ._mpsp import DEFAULT_OPTIONS, initial_guess
 from ._params import ScenarioParams
@@ -135,7 +134,7 @@ def gmpsp_chunk_update(model: Model, method: str, U, states, dY, chiefs, dyn, dt
     _, B = jax.lax.scan(back, W_N, (U, states[1:], chiefs), reverse=True)  # (N, p, m, G)
     A_acc = (B[:, :, None] * B[:, None]).sum(axis=(0, 3))
     b_acc = (B * U[:, None]).sum(axis=(0, 2))
-    return solve_update(B, U, dY, r_k, A_acc, b_acc)
+    return solve_update(B, dY, r_k, A_acc, b_acc)
 
 
 @eqx.filter_jit

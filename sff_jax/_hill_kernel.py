@@ -162,44 +162,67 @@ def _closed_form(B, A_rows, b_rows, dY, r_k):
     p = len(b_rows)
     A_acc = jnp.stack([jnp.stack([A_rows[max(r, s)][min(r, s)] for s in range(p)])
                        for r in range(p)])
+    B_stacked = jnp.stack([jnp.stack(row, axis=1) for row in B], axis=1)  # (N, p, 3, G)
+    return solve_update(B_stacked, dY, r_k, A_acc, jnp.stack(b_rows))
+
+
+def solve_update(B, dY, r_k, A_acc, b_acc):
+    """The closed-form update (thesis eq. MPSP_CNTRL) from the accumulated sums, batch last.
+
+    `B` (N, p, m, G) sensitivities, `dY` (p, G), `r_k` (G,), `A_acc` (p, p, G) = Σ_k B_kB_kᵀ,
+    `b_acc` (p, G) = Σ_k B_kU_k. **Returns:** U_new (N, m, G), cond₁(A_λ) (G,).
+    """
     A_lam = jnp.moveaxis(-A_acc / r_k, -1, 0)  # (G, p, p)
-    rhs = jnp.moveaxis(dY - jnp.stack(b_rows), -1, 0)
+    rhs = jnp.moveaxis(dY - b_acc, -1, 0)
     nu, cond = jax.vmap(small_linalg.solve_and_cond1)(A_lam, rhs)
-    nu = jnp.moveaxis(nu, 0, -1)  # (p, G)
-    U_new = [sum(B[r][a] * nu[r] for r in range(p)) / r_k for a in range(3)]
-    return jnp.stack(U_new, axis=1), cond
+    U_new = (B * jnp.moveaxis(nu, 0, -1)[None, :, None, :]).sum(axis=1) / r_k
+    return U_new, cond
+
+
+def columns_times_field_jacobian(Wc: tuple, J: tuple) -> tuple:
+    """W ∂f/∂X for W given by its six columns (arrays (p, ...)) and ∂f/∂X = [kinematic rows;
+    J]: column j is Σ_a W[:, ACC_a] J[a][j], plus W[:, j − 1] for a velocity index j."""
+    out = []
+    for j in range(len(Wc)):
+        s = Wc[ACC[0]] * J[0][j] + Wc[ACC[1]] * J[1][j] + Wc[ACC[2]] * J[2][j]
+        out.append(s + Wc[j - 1] if j % 2 else s)
+    return tuple(out)
+
 
 def hill_adjoint_rhs(model, params, chief, y, u):
     """(Ẋ, Ẇ, Ṡ) = (f, −W∂f/∂X, −W∂f/∂U) of G-MPSP's backward adjoint (see
-    `sff_jax._gmpsp._adjoint_rhs`) for a second-order model, on component tuples:
-    ∂f/∂X = [kinematic rows; J] with J from `acceleration_jacobian`, ∂f/∂U = [0; I]."""
-    x, W, _ = y
+    `sff_jax._gmpsp._adjoint_rhs`) for a second-order model: X six component arrays (G,),
+    W and S by their columns (six and three arrays (p, G)); ∂f/∂X = [kinematic rows; J] with
+    J from `acceleration_jacobian`, ∂f/∂U = [0; I]."""
+    x, Wc, _ = y
     J = acceleration_jacobian(model, chief, x, params)
-    WJ = rows_times_field_jacobian(W, J)
     return (second_order_field(model, chief, x, u, params),
-            tuple(tuple(-v for v in row) for row in WJ),
-            tuple(tuple(-row[i] for i in ACC) for row in W))
+            tuple(-c for c in columns_times_field_jacobian(Wc, J)),
+            tuple(-Wc[i] for i in ACC))
 
 
 def hill_gmpsp_chunk_update(model, method: str, U, states, dY, chiefs, dyn, dt, r_k):
     """`sff_jax._gmpsp.gmpsp_chunk_update` for a second-order model: the same backward
     adjoint (one `method` step per interval, state re-anchored at X_{k+1}), with the
-    structured right-hand side `hill_adjoint_rhs` on component tuples."""
+    structured right-hand side `hill_adjoint_rhs`; the state as component arrays, W and S as
+    columns (p, G) (a sixth of the operations of a per-entry layout: same speed, compiles in
+    about two thirds of the time), A = Σ B_kB_kᵀ and b = Σ B_kU_k accumulated in the scan."""
     n = states.shape[1]
     W_N = jax.vmap(jax.jacfwd(model.to_hill), in_axes=-1, out_axes=-1)(states[-1], dyn)
-    p = W_N.shape[0]
-    zero = jnp.zeros_like(dt)
     U_seq = tuple(U[:, i] for i in range(U.shape[1]))
     x_next = tuple(states[1:, i] for i in range(n))
+    zero_col = jnp.zeros_like(W_N[:, 0])
 
     def back(carry, xs):
-        W, A, b = carry
+        Wc, A, b = carry
         u, x1, chief = xs
-        y0 = (x1, W, tuple(tuple(zero for _ in range(3)) for _ in range(p)))
+        y0 = (x1, Wc, (zero_col,) * len(u))
         _, W_k, B_k = rk_step(lambda c, y: hill_adjoint_rhs(model, dyn, c, y, u), chief, y0,
                               -dt, method)
-        return (W_k, *_accumulate(A, b, B_k, u)), B_k
+        A = A + sum(B_a[:, None] * B_a[None] for B_a in B_k)
+        b = b + sum(B_a * u_a for B_a, u_a in zip(B_k, u, strict=True))
+        return (W_k, A, b), jnp.stack(B_k, axis=1)
 
-    init = _initial_carry(W_N, zero)
-    (_, A_rows, b_rows), B = jax.lax.scan(back, init, (U_seq, x_next, chiefs), reverse=True)
-    return _closed_form(B, A_rows, b_rows, dY, r_k)
+    init = (tuple(W_N[:, j] for j in range(n)), zero_col[:, None] * zero_col[None], zero_col)
+    (_, A_acc, b_acc), B = jax.lax.scan(back, init, (U_seq, x_next, chiefs), reverse=True)
+    return solve_update(B, dY, r_k, A_acc, b_acc)
