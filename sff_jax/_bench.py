@@ -27,7 +27,7 @@ from ._scenario import ChiefElements, Scenario
 from ._solve import METHODS
 from ._static_programming import IterationOptions
 from ._status import Status
-from ._sweep import stack_params
+from ._sweep import _device_layout, _over_devices, stack_params
 
 BENCH_METHODS = ("mpsp", "mpsp-euler", "gmpsp", "ipopt", "lqr", "sdre", "fsdre")
 """`mpsp` is MPSP with the RK4 map; `mpsp-euler` the thesis' Euler map."""
@@ -79,8 +79,7 @@ def bench_one(method: str, batch: int, n_steps: int, *, repeats: int = 3, model:
     row = {"method": method, "batch": batch, "N": n_steps, "model": model}
     if method == "ipopt":
         return _bench_ipopt(row, scenarios, repeats, model)
-    params = stack_params(scenarios) if batch > 1 else scenarios[0].params()
-    wrap = jax.vmap if batch > 1 else (lambda f: f)
+    params, wrap = _batch_call(scenarios)
     iterative = method.split("-")[0] in ("mpsp", "gmpsp")
     if iterative:
         per_k = {}
@@ -107,6 +106,19 @@ def bench_one(method: str, batch: int, n_steps: int, *, repeats: int = 3, model:
                terminal_error_max=float(np.max(np.linalg.norm(err[:, 0::2], axis=1))),
                converged=int(np.sum(np.asarray(sol.status).reshape(-1) == Status.CONVERGED)))
     return row
+
+
+def _batch_call(scenarios):
+    """The parameters and the wrapper for one call over `scenarios`: one scenario as is; a
+    batch vmapped and, where JAX sees several devices (e.g. one per core with
+    `XLA_FLAGS=--xla_force_host_platform_device_count=2`) and the batch divides evenly, laid
+    over them and run with `shard_map` as `sff-jax sweep` does."""
+    if len(scenarios) == 1:
+        return scenarios[0].params(), lambda f: f
+    params = stack_params(scenarios)
+    if len(scenarios) % len(jax.devices()):
+        return params, jax.vmap
+    return _device_layout(params), lambda f: _over_devices(jax.vmap(f))
 
 
 def _bench_ipopt(row, scenarios, repeats, model):
