@@ -3,14 +3,17 @@
 For each (method, batch, N): the scenario is thesis-mpsp-ecc with t_f = N s (Δt = 1 s), and a
 batch varies the chief's eccentricity over [0.05, 0.3] (a = 12000 km). Times are medians of
 `repeats` calls of the whole batch (one jitted, vmapped call), each blocked until ready; the
-first call (trace + compile + run) is reported apart as `compile_s`. Per-iteration time of
+trace + XLA compile of the converged solve (ahead of time, `jit(...).lower(...).compile()`)
+is reported apart as `compile_s`, and `first_call_s` adds the first run. Per-iteration time of
 MPSP/G-MPSP is the slope between runs of exactly k1 and k2 iterations (tolerances that never
 stop the loop), so guess and set-up cancel. Per-solve time is a converged solve from the LQR
 guess without the truth-plant re-simulation (`verify=False`); effort and truth error come from
 a separate verified solve, so speed is compared at the accuracy it buys. IPOPT (CasADi) is
 timed as a re-solve of its parametric problem (symbolic set-up excluded), one scenario at a
 time: for a batch, `solve_s_median` is the sum over its scenarios (run for batches of up to
-`IPOPT_MAX_BATCH`, else skipped).
+`IPOPT_MAX_BATCH`, else skipped; one process, so one core). Where JAX sees several devices
+(on a CPU, one per core with `XLA_FLAGS=--xla_force_host_platform_device_count=K`), a batch
+that divides evenly is split over them with `shard_map`, as `sff-jax sweep` does.
 """
 
 import json
@@ -93,10 +96,12 @@ def bench_one(method: str, batch: int, n_steps: int, *, repeats: int = 3, model:
         row["iteration_s_median"] = slope if slope > 0 else None
     else:
         row["iteration_s_median"] = None
-    solve = jax.jit(wrap(_function(method, model)))
-    _, first, runs = _timed(solve, params, repeats)
+    t0 = time.perf_counter()
+    solve = jax.jit(wrap(_function(method, model))).lower(params).compile()
+    compile_s = time.perf_counter() - t0
+    _, first_run, runs = _timed(solve, params, repeats)
     spread = _spread(runs)
-    row.update(compile_s=first - spread["median"], first_call_s=first,
+    row.update(compile_s=compile_s, first_call_s=compile_s + first_run,
                solve_s_median=spread["median"], solve_s_min=spread["min"],
                solve_s_max=spread["max"])
     sol = jax.block_until_ready(jax.jit(wrap(_function(method, model, verify=True)))(params))
