@@ -13,7 +13,9 @@ scan. G-MPSP's backward adjoint (thesis ch. 7) gets the same treatment:
 Ẇ = −W∂f/∂X = −W·[kinematic rows; J] and Ṡ = −W∂f/∂U = −W[:, acc] (`hill_adjoint_rhs`).
 
 Layout: a state is a tuple of six arrays of shape (G,) (G scenarios of a chunk), W a tuple of
-rows of such tuples, and no loop body ever stacks them into one array. On XLA:CPU a stacked
+rows of such tuples (MPSP-Euler) or of its six columns, arrays (p, G) (G-MPSP's adjoint, whose
+Runge–Kutta stages multiply the operation count: per entry it compiled in 8.3 s at batch 64,
+by columns in 5.5 s, at the same speed), and no loop body ever stacks them into one array. On XLA:CPU a stacked
 (6, G) array built inside a loop body is a concatenation the vectoriser cannot see through;
 written this way each step is one flat elementwise kernel (N = 2000, Euler, 64 scenarios:
 0.21 ms per scenario for the update, against 0.41 ms for the dense-Jacobian kernel of
@@ -23,7 +25,11 @@ RK4 stays on the dense kernel: the same structure through its four stages (the r
 k̄₄ = Δt/6 W, x̄₄ = k̄₄ ∂f₄/∂X, k̄₃ = Δt/3 W + Δt x̄₄, …, four acceleration Jacobians a step)
 was correct to rounding but slower here (2.3 ms per scenario against 0.98 ms; by `jax.vjp` of
 the component-form step, 1.3 ms): the straight-line body of four stages no longer compiles
-to one tight loop, while the dense kernel's nine tangents, batched, vectorise well.
+to one tight loop, while the dense kernel's nine tangents, batched, vectorise well. Also
+measured and slower (update per scenario, 64 scenarios): the same reverse sweep with W by
+columns (2.6 ms); the nine-column step Jacobians of all N steps at once outside the scan,
+vectorised over (N, G), then only the 6×9 products in the scan: the Jacobians alone cost
+0.5–0.9 ms (their intermediates leave the cache), the product scan 0.13 ms.
 """
 
 import jax
