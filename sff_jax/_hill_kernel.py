@@ -15,11 +15,12 @@ scan. G-MPSP's backward adjoint (thesis ch. 7) gets the same treatment:
 Layout: a state is a tuple of six arrays of shape (G,) (G scenarios of a chunk), W a tuple of
 rows of such tuples (MPSP-Euler) or of its six columns, arrays (p, G) (G-MPSP's adjoint, whose
 Runge–Kutta stages multiply the operation count: per entry it compiled in 8.3 s at batch 64,
-by columns in 5.5 s, at the same speed), and no loop body ever stacks them into one array. On XLA:CPU a stacked
-(6, G) array built inside a loop body is a concatenation the vectoriser cannot see through;
-written this way each step is one flat elementwise kernel (N = 2000, Euler, 64 scenarios:
-0.21 ms per scenario for the update, against 0.41 ms for the dense-Jacobian kernel of
-`sff_jax._batch_last`). Same sums in another order: the results agree to rounding (tested).
+by columns in 5.5 s, at the same speed), and no loop body ever stacks them into one array.
+On XLA:CPU a stacked (6, G) array built inside a loop body is a concatenation the vectoriser
+cannot see through; written this way each step is one flat elementwise kernel (N = 2000,
+Euler, 64 scenarios: 0.21 ms per scenario for the update, against 0.41 ms for the
+dense-Jacobian kernel of `sff_jax._batch_last`). Same sums in another order: the results
+agree to rounding (tested).
 
 RK4 stays on the dense kernel: the same structure through its four stages (the reverse sweep
 k̄₄ = Δt/6 W, x̄₄ = k̄₄ ∂f₄/∂X, k̄₃ = Δt/3 W + Δt x̄₄, …, four acceleration Jacobians a step)
@@ -164,12 +165,22 @@ def _accumulate(A, b, B_k, u):
 
 def _closed_form(B, A_rows, b_rows, dY, r_k):
     """Eq. MPSP_CNTRL from B (rows of three (N, G) arrays) and the accumulated lower triangle
-    of A = Σ B_kB_kᵀ and b = Σ B_kU_k. **Returns:** U_new (N, 3, G), cond₁(A_λ) (G,)."""
+    of A = Σ B_kB_kᵀ and b = Σ B_kU_k. **Returns:** U_new (N, 3, G), cond₁(A_λ) (G,).
+    (B stays in rows: stacking it would copy the (N, p, 3, G) history once more.)"""
     p = len(b_rows)
     A_acc = jnp.stack([jnp.stack([A_rows[max(r, s)][min(r, s)] for s in range(p)])
                        for r in range(p)])
-    B_stacked = jnp.stack([jnp.stack(row, axis=1) for row in B], axis=1)  # (N, p, 3, G)
-    return solve_update(B_stacked, dY, r_k, A_acc, jnp.stack(b_rows))
+    nu, cond = _multipliers(dY, r_k, A_acc, jnp.stack(b_rows))
+    U_new = [sum(B[r][a] * nu[r] for r in range(p)) / r_k for a in range(3)]
+    return jnp.stack(U_new, axis=1), cond
+
+
+def _multipliers(dY, r_k, A_acc, b_acc):
+    """ν (p, G) of eq. MPSP_CNTRL, A_λν = dY − b with A_λ = −A/r_k, and cond₁(A_λ) (G,)."""
+    A_lam = jnp.moveaxis(-A_acc / r_k, -1, 0)  # (G, p, p)
+    rhs = jnp.moveaxis(dY - b_acc, -1, 0)
+    nu, cond = jax.vmap(small_linalg.solve_and_cond1)(A_lam, rhs)
+    return jnp.moveaxis(nu, 0, -1), cond
 
 
 def solve_update(B, dY, r_k, A_acc, b_acc):
@@ -178,11 +189,8 @@ def solve_update(B, dY, r_k, A_acc, b_acc):
     `B` (N, p, m, G) sensitivities, `dY` (p, G), `r_k` (G,), `A_acc` (p, p, G) = Σ_k B_kB_kᵀ,
     `b_acc` (p, G) = Σ_k B_kU_k. **Returns:** U_new (N, m, G), cond₁(A_λ) (G,).
     """
-    A_lam = jnp.moveaxis(-A_acc / r_k, -1, 0)  # (G, p, p)
-    rhs = jnp.moveaxis(dY - b_acc, -1, 0)
-    nu, cond = jax.vmap(small_linalg.solve_and_cond1)(A_lam, rhs)
-    U_new = (B * jnp.moveaxis(nu, 0, -1)[None, :, None, :]).sum(axis=1) / r_k
-    return U_new, cond
+    nu, cond = _multipliers(dY, r_k, A_acc, b_acc)
+    return (B * nu[None, :, None, :]).sum(axis=1) / r_k, cond
 
 
 def columns_times_field_jacobian(Wc: tuple, J: tuple) -> tuple:
