@@ -71,16 +71,9 @@ def acceleration_jacobian(model, chief, X: tuple, params) -> tuple:
 
 
 def rows_times_field_jacobian(M: tuple, J: tuple) -> tuple:
-    """M ∂f/∂X for rows M (tuple of p rows of 6) and ∂f/∂X = [kinematic rows; J]:
-    (M ∂f/∂X)[r][j] = M[r][j−1] (j a velocity index) + Σ_a M[r][ACC_a] J[a][j]."""
-    out = []
-    for row in M:
-        new = []
-        for j in range(len(row)):
-            s = row[ACC[0]] * J[0][j] + row[ACC[1]] * J[1][j] + row[ACC[2]] * J[2][j]
-            new.append(s + row[j - 1] if j % 2 else s)
-        out.append(tuple(new))
-    return tuple(out)
+    """M ∂f/∂X for rows M (tuple of p rows of 6) and ∂f/∂X = [kinematic rows; J]: each row
+    is `columns_times_field_jacobian` of its six entries."""
+    return tuple(columns_times_field_jacobian(row, J) for row in M)
 
 
 def euler_step_adjoint(model, params, dt, chief, x, u, W):
