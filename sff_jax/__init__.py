@@ -24,6 +24,7 @@ from ._care import solve_care as solve_care
 from ._care import solve_lyapunov as solve_lyapunov
 from ._chapter8 import CASES as CHAPTER8_CASES  # noqa: F401
 from ._chapter8 import chapter8_comparison as chapter8_comparison
+from ._compile_cache import enable_compilation_cache as enable_compilation_cache
 from ._constants import J2_EARTH as J2_EARTH
 from ._constants import MU_EARTH_KM3_S2 as MU_EARTH_KM3_S2
 from ._constants import MU_THESIS_KM3_S2 as MU_THESIS_KM3_S2

@@ -24,6 +24,7 @@ import time
 import jax
 import numpy as np
 
+from ._compile_cache import disable_compilation_cache
 from ._environment import environment
 from ._presets import get_scenario
 from ._scenario import ChiefElements, Scenario
@@ -185,7 +186,11 @@ def headline_ratios(results: list[dict]) -> list[dict]:
 
 def run_bench(methods, batches, ns, *, repeats: int = 3, model: str = "kepler",
               progress=None) -> dict:
-    """Every (method, batch, N) row, the headline ratios and the N-scaling exponents."""
+    """Every (method, batch, N) row, the headline ratios and the N-scaling exponents.
+
+    Turns JAX's persistent compilation cache off for the rest of the process, so `compile_s`
+    is a compile and not a read from the disk cache."""
+    disable_compilation_cache()
     for m in methods:
         if m not in BENCH_METHODS:
             raise ValueError(f"unknown method {m!r}: choose from {', '.join(BENCH_METHODS)}")

@@ -8,6 +8,7 @@ import argparse
 import json
 import sys
 
+from ._compile_cache import enable_compilation_cache
 from ._models import MODELS
 from ._presets import DEFAULT_SCENARIO, PRESETS, get_scenario
 from ._scenario import Scenario, ScenarioError
@@ -527,6 +528,8 @@ def main(argv: list[str] | None = None) -> int:
     try:
         args = parser.parse_args(argv)
         args.argv = list(sys.argv[1:] if argv is None else argv)
+        if args.func is not _cmd_bench:  # bench times compiles: it runs with the cache off
+            enable_compilation_cache()
         return args.func(args)
     except (UsageError, ScenarioError) as err:
         print(f"sff-jax: error: {err}", file=sys.stderr)

@@ -21,7 +21,6 @@ once per solve. `forward="adaptive"` / `adjoint="adaptive"` use diffrax's adapti
 truth plant, so any integration error shows in the reported terminal error.
 """
 
-import diffrax
 import equinox as eqx
 import jax
 import jax.numpy as jnp
@@ -100,9 +99,7 @@ def _sensitivities(model: Model, dyn, dt, U, states, method: str, chiefs, integr
             def field(t, y, u_):
                 return _adjoint_rhs(model, dyn, model.chief(t, dyn), y, u_)
 
-            sol = integrator.solve(field, y0, u, t1, t1 - dt, diffrax.SaveAt(t1=True),
-                                   dt0=-dt)
-            _, W_k, S = jax.tree.map(lambda leaf: leaf[-1], sol.ys)
+            (_, W_k, S), _ = integrator.solve_interval(field, y0, u, t1, t1 - dt)
         else:
             _, W_k, S = rk_step(lambda c, y: _adjoint_rhs(model, dyn, c, y, u), chief, y0, -dt,
                                 method)

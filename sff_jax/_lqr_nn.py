@@ -17,7 +17,6 @@ carry holds the plant state and every network weight; it is jitted once per (mod
 network sizes, posing) and `vmap`s over scenarios and over every hyper-parameter array.
 """
 
-import diffrax
 import equinox as eqx
 import jax
 import jax.numpy as jnp
@@ -169,10 +168,9 @@ def _closed_loop(model: Model, params: ScenarioParams, settings: LQRNNSettings,
                                 settings.r1)
         lam2 = step_spec.extra_costate(Wc.T @ phi, d_now)
         U = control_from_costate(R, HILL_B, lam1 + lam2) - ff
-        sol = integrator.solve(field, (x, Xa, W), U, t, t_next, diffrax.SaveAt(t1=True),
-                               dt0=dt)
-        x_new, Xa_new, W_new = (leaf[-1] for leaf in sol.ys)
-        ok = ok & (sol.result == diffrax.RESULTS.successful)
+        (x_new, Xa_new, W_new), success = integrator.solve_interval(field, (x, Xa, W), U, t,
+                                                                    t_next)
+        ok = ok & success
         record = (X, U, Xa, W, _actual_disturbance(model, plant, A, t, x, U), d_now, lam2)
         return (x_new, Xa_new, W_new, Wc, ok), record
 

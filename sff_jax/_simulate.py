@@ -42,6 +42,26 @@ class Integrator(eqx.Module):
     """0: adaptive. k > 0: exactly k equal Dopri8 steps per solve (no error control; for
     short intervals where one eighth-order step is already at rounding level)."""
 
+    def solve_interval(self, field, x0, args, t0, t1):
+        """One solve of dx/dt = field(t, x, args) from t0 to t1 (t1 < t0 integrates backwards).
+
+        **Returns:** `(x(t1), success)`: the state pytree at t1 and a bool array.
+
+        The solve runs in normalised time s = (t − t0)/(t1 − t0) ∈ [0, 1], dx/ds = (t1 − t0)·field,
+        first trial step the whole interval (adaptive) or 1/`fixed_steps`. The adaptive steps are
+        the same as in t (the error control sees the same states); what changes is that diffrax's
+        check on the sign of the first step is decided at trace time, so the compiled program holds
+        no host callback and JAX's persistent compilation cache can store it.
+        """
+        h = t1 - t0
+
+        def scaled(s, x, a):
+            return jax.tree.map(lambda dx: h * dx, field(t0 + s * h, x, a))
+
+        sol = self.solve(scaled, x0, args, 0.0, 1.0, diffrax.SaveAt(t1=True), dt0=1.0)
+        return (jax.tree.map(lambda leaf: leaf[-1], sol.ys),
+                sol.result == diffrax.RESULTS.successful)
+
     def solve(self, field, x0, args, t0, t1, saveat, dt0=None) -> diffrax.Solution:
         if self.fixed_steps:
             controller = diffrax.ConstantStepSize()
@@ -92,10 +112,8 @@ def _zoh_scan(model, params, x0, dt, n_steps, control_at, cstate0, integrator: I
         x, c, ok = carry
         t0 = k * dt
         u, c = control_at(k, t0, model.to_hill(x, params), c)
-        sol = integrator.solve(field, x, (params, u), t0, t0 + dt, diffrax.SaveAt(t1=True),
-                               dt0=dt)
-        x_next = sol.ys[-1]
-        ok = ok & (sol.result == diffrax.RESULTS.successful)
+        x_next, success = integrator.solve_interval(field, x, (params, u), t0, t0 + dt)
+        ok = ok & success
         return (x_next, c, ok), (x_next, u)
 
     ks = jnp.arange(n_steps)

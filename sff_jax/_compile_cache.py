@@ -1,0 +1,58 @@
+"""JAX's persistent compilation cache for the `sff-jax` CLI (and for anyone who asks for it).
+
+Every solver is one XLA program per (method, model, N, batch); compiling it takes 3–10 s on a
+2-core CPU, more than most single solves take to run. JAX can keep compiled programs on disk,
+keyed by the program, the JAX/XLA versions and the flags, so a second process that builds the
+same program loads it instead (a fraction of a second). The solvers are written so their
+programs can be stored: no host callbacks inside them (see `Integrator.solve_interval`).
+
+`enable_compilation_cache()` turns it on for this process. The CLI calls it for every command
+except `bench` (which measures compile time and so runs with the cache off). Where the cache
+lives: `JAX_COMPILATION_CACHE_DIR` if you set it (JAX reads it itself; yours wins), else
+`SFF_JAX_CACHE_DIR`, else `~/.cache/sff_jax/xla`; `SFF_JAX_CACHE_DIR=off` turns it off. The
+directory grows with every new program shape; deleting it is always safe.
+"""
+
+import os
+from pathlib import Path
+
+import jax
+from jax.experimental.compilation_cache.compilation_cache import reset_cache
+
+OFF_VALUES = ("", "0", "off", "none")
+
+
+def compilation_cache_dir(environ=os.environ) -> str | None:
+    """The directory `enable_compilation_cache` would use, or None when it is turned off."""
+    if environ.get("JAX_COMPILATION_CACHE_DIR"):
+        return environ["JAX_COMPILATION_CACHE_DIR"]
+    chosen = environ.get("SFF_JAX_CACHE_DIR")
+    if chosen is None:
+        return str(Path.home() / ".cache" / "sff_jax" / "xla")
+    return None if chosen.strip().lower() in OFF_VALUES else chosen
+
+
+def enable_compilation_cache(path: str | os.PathLike | None = None) -> str | None:
+    """Store and reuse compiled programs in `path` (default: `compilation_cache_dir()`).
+
+    Covers the programs compiled after the call. **Returns:** the
+    directory in use, or None when the cache is turned off (`SFF_JAX_CACHE_DIR=off`) or the
+    directory cannot be created (then nothing changes: programs compile as before).
+    """
+    directory = compilation_cache_dir() if path is None else os.fspath(path)
+    if directory is None:
+        return None
+    try:
+        Path(directory).mkdir(parents=True, exist_ok=True)
+    except OSError:
+        return None
+    jax.config.update("jax_compilation_cache_dir", directory)
+    jax.config.update("jax_enable_compilation_cache", True)
+    reset_cache()  # JAX decides once per process whether to use it; decide again now
+    return directory
+
+
+def disable_compilation_cache() -> None:
+    """Compile everything afresh from here on (for timing compiles)."""
+    jax.config.update("jax_enable_compilation_cache", False)
+    reset_cache()
