@@ -187,5 +187,31 @@ def batched_terminal(fmap: DiscreteMap, batched: bool = True):
     return batch_last(single, chunk) if batched else single
 
 
+def batched_linear_feedback_rollout(fmap: DiscreteMap):
+    """`rollout(K, ref, x0, chiefs, dyn, dt) -> U` (N, m): the controls of the closed loop
+    U_k = −K·h(X_k) + ref_k, X_{k+1} = F_k(X_k, U_k) through the discrete map (h the model's
+    Hill output; `K` (m, 6), `ref` (N, m)), one scan; batch last (chunked) when vmapped."""
+    def single(K, ref, x0, chiefs, dyn, dt):
+        def step(x, chief_ref):
+            chief, r = chief_ref
+            u = r - K @ fmap.model.to_hill(x, dyn)
+            return fmap.step(chief, x, u, dyn, dt), u
+
+        return jax.lax.scan(step, x0, (chiefs, ref))[1]
+
+    fmap_last = map_last(fmap)
+    to_hill = jax.vmap(fmap.model.to_hill, in_axes=-1, out_axes=-1)
+
+    def chunk(K, ref, x0, chiefs, dyn, dt):
+        def step(x, chief_ref):
+            chief, r = chief_ref
+            u = r - (K * to_hill(x, dyn)[None]).sum(axis=1)
+            return fmap_last.step(chief, x, u, dyn, dt), u
+
+        return jax.lax.scan(step, x0, (chiefs, ref))[1]
+
+    return batch_last(single, chunk)
+
+
 def _hill(fmap: DiscreteMap) -> bool:
     return fmap.model.second_order and fmap.scheme in HILL_SCHEMES

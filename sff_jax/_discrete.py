@@ -8,12 +8,42 @@ models evaluate ν(t) from Kepler's equation at whatever t they are given).
 import equinox as eqx
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from ._custom_types import Array, Control, Float, ScalarLike
 from ._models import Model
 from ._params import DynamicsParams
 
 SCHEMES = ("euler", "rk4")
+RK4_NODES = (0.0, 0.5, 1.0)
+"""The distinct stage times of the RK4 step, as fractions of Δt."""
+
+
+def chiefs_at_nodes(model: Model, params: DynamicsParams, n_steps: int, dt: ScalarLike,
+                    nodes):
+    """`model.chief` at t_k + c_i Δt for k = 0…N−1 and the fractions c_i of `nodes` (static,
+    in [0, 1]): a pytree with leaves (N, len(nodes)), vectorised over time.
+
+    Each distinct time is evaluated once (a Kepler solve for the Keplerian chief): a node that
+    repeats within a step, and the step ends c = 0 and c = 1, which neighbouring steps share
+    (t_k + Δt = t_{k+1}), come from one evaluation on the grid t_0…t_N.
+    """
+    nodes = np.asarray(nodes, dtype=float)
+    inner = np.unique(nodes[(nodes > 0.0) & (nodes < 1.0)])
+    k = jnp.arange(n_steps, dtype=jnp.float64)
+    at = jax.vmap(model.chief, in_axes=(0, None))
+    needs_ends = bool(np.any((nodes == 0.0) | (nodes == 1.0)))
+    ends = at(dt * jnp.arange(n_steps + 1, dtype=jnp.float64), params) if needs_ends else None
+    mids = [at((k + c) * dt, params) for c in inner]
+
+    def column(c):
+        if c == 0.0:
+            return jax.tree.map(lambda leaf: leaf[:-1], ends)
+        if c == 1.0:
+            return jax.tree.map(lambda leaf: leaf[1:], ends)
+        return mids[int(np.searchsorted(inner, c))]
+
+    return jax.tree.map(lambda *cols: jnp.stack(cols, axis=1), *[column(c) for c in nodes])
 
 
 class DiscreteMap(eqx.Module):
@@ -35,11 +65,12 @@ class DiscreteMap(eqx.Module):
     def chiefs(self, n_steps: int, params: DynamicsParams, dt: ScalarLike):
         """Chief quantities per step: at t_k (Euler), or at (t_k, t_k + Δt/2, t_k + Δt) (RK4);
         leaves with a leading axis N."""
-        ts = dt * jnp.arange(n_steps, dtype=jnp.float64)
-        at = jax.vmap(self.model.chief, in_axes=(0, None))
         if self.scheme == "euler":
-            return (at(ts, params),)
-        return (at(ts, params), at(ts + 0.5 * dt, params), at(ts + dt, params))
+            return (jax.vmap(self.model.chief, in_axes=(0, None))(
+                dt * jnp.arange(n_steps, dtype=jnp.float64), params),)
+        stages = chiefs_at_nodes(self.model, params, n_steps, dt, RK4_NODES)
+        return tuple(jax.tree.map(lambda leaf, i=i: leaf[:, i], stages)
+                     for i in range(len(RK4_NODES)))
 
     def step(self, chief, x: Array, u: Control, params: DynamicsParams, dt: ScalarLike) -> Array:
         """X_{k+1} from X_k, U_k and this step's entry of `chiefs`."""

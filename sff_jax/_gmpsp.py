@@ -26,7 +26,7 @@ import jax
 import jax.numpy as jnp
 
 from . import _batch_last
-from ._discrete import DiscreteMap
+from ._discrete import DiscreteMap, chiefs_at_nodes
 from ._hill_kernel import hill_gmpsp_chunk_update, solve_update
 from ._models import MODELS, Model
 from ._mpsp import DEFAULT_OPTIONS, initial_guess
@@ -43,11 +43,8 @@ INTEGRATIONS = ("adaptive", *TABLEAUX)
 def _stage_chiefs(model: Model, params, n_steps: int, dt, method: str, backward: bool):
     """The model's chief quantities at every stage time of every interval, leaves (N, s):
     forward stages t_k + c_i Δt, or backward ones t_{k+1} − c_i Δt."""
-    k = jnp.arange(n_steps, dtype=jnp.float64)[:, None]
-    c = stage_nodes(method)[None, :]
-    ts = ((k + 1) - c) * dt if backward else (k + c) * dt
-    at = jax.vmap(jax.vmap(model.chief, in_axes=(0, None)), in_axes=(0, None))
-    return at(ts, params)
+    c = stage_nodes(method)
+    return chiefs_at_nodes(model, params, n_steps, dt, 1.0 - c if backward else c)
 
 
 def fixed_step_rollout(model: Model, params, x0, U, dt, method: str, chiefs):

@@ -8,9 +8,13 @@ import jax.numpy as jnp
 
 from ._custom_types import Matrix3, Scalar, ScalarLike, Vector3
 
-_NEWTON_ITERATIONS = 12
-"""Newton steps for Kepler's equation. From Danby's starting guess the iteration converges for
-every e < 1; 12 steps reach float64 round-off with a wide margin (checked in the tests)."""
+_NEWTON_MAX_ITERATIONS = 50
+"""Cap on the Newton steps for Kepler's equation. From Danby's starting guess the iteration
+converges for every e < 1, quadratically once close: 3–4 steps for e ≤ 0.3, 6–7 at e = 0.95,
+more only as e → 1 (checked in the tests)."""
+_NEWTON_LAST_STEP = 1e-10
+"""Stop once a Newton step is below this (rad): the next step would be of order
+e·step²/(1 − e) ≲ 1e-18 rad, below float64 round-off of E."""
 
 
 @jax.custom_jvp
@@ -29,10 +33,19 @@ def solve_kepler(mean_anomaly: ScalarLike, e: ScalarLike) -> Scalar:
     m = mean_anomaly - 2 * jnp.pi * turns
     ecc_anomaly = m + 0.85 * e * jnp.sign(jnp.sin(m))  # Danby (1987)
 
-    def newton(_, ea):
-        return ea - (ea - e * jnp.sin(ea) - m) / (1.0 - e * jnp.cos(ea))
+    def newton(state):
+        i, ea, _ = state
+        step = (ea - e * jnp.sin(ea) - m) / (1.0 - e * jnp.cos(ea))
+        return i + 1, ea - step, step
 
-    ecc_anomaly = jax.lax.fori_loop(0, _NEWTON_ITERATIONS, newton, ecc_anomaly)
+    def not_converged(state):
+        i, _, step = state
+        return (i < _NEWTON_MAX_ITERATIONS) & jnp.any(jnp.abs(step) > _NEWTON_LAST_STEP)
+
+    # Under vmap the loop runs until every entry has converged (a few steps for the presets'
+    # eccentricities): far cheaper than a fixed step count sized for e → 1.
+    _, ecc_anomaly, _ = jax.lax.while_loop(
+        not_converged, newton, (0, ecc_anomaly, jnp.full_like(ecc_anomaly, jnp.inf)))
     return ecc_anomaly + 2 * jnp.pi * turns
 
 

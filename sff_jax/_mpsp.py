@@ -11,7 +11,7 @@ import equinox as eqx
 import jax
 import jax.numpy as jnp
 
-from ._batch_last import batched_terminal, batched_update
+from ._batch_last import batched_linear_feedback_rollout, batched_terminal, batched_update
 from ._discrete import DiscreteMap
 from ._lqr import lqr_tracker
 from ._models import MODELS
@@ -24,28 +24,31 @@ GUESSES = ("lqr", "zero")
 DEFAULT_OPTIONS = IterationOptions()
 
 
-def lqr_guess(fmap: DiscreteMap, params: ScenarioParams) -> jax.Array:
-    """The chapter-6 guess: the LQR tracker flown closed loop through the discrete map."""
+def lqr_guess(fmap: DiscreteMap, params: ScenarioParams, chiefs=None) -> jax.Array:
+    """The chapter-6 guess: the LQR tracker flown closed loop through the discrete map.
+    `chiefs`: `fmap.chiefs(N, params.dynamics, Δt)` if the caller has them already.
+
+    The tracker is linear in the state, U_k = −K·X_k + ref_k with ref_k = its output at X = 0
+    (the reference and feed-forward terms, computed for all steps at once); under vmap the
+    closed loop runs batch last (`batched_linear_feedback_rollout`)."""
     tracker, _ = lqr_tracker(params)
     dyn = params.dynamics
-    model = fmap.model
-    x0 = model.initial_state(initial_state(params), dyn)
-
-    def step(x, k):
-        t = k * params.dt
-        u = tracker(t, model.to_hill(x, dyn), None)[0]
-        return fmap(t, x, u, dyn, params.dt), u
-
-    _, us = jax.lax.scan(step, x0, jnp.arange(params.n_steps, dtype=jnp.float64))
-    return us
+    x0 = fmap.model.initial_state(initial_state(params), dyn)
+    if chiefs is None:
+        chiefs = fmap.chiefs(params.n_steps, dyn, params.dt)
+    ts = params.dt * jnp.arange(params.n_steps, dtype=jnp.float64)
+    ref = jax.vmap(lambda t: tracker(t, jnp.zeros(6), None)[0])(ts)
+    return batched_linear_feedback_rollout(fmap)(tracker.K, ref, x0, chiefs, dyn, params.dt)
 
 
-def initial_guess(fmap: DiscreteMap, params: ScenarioParams, guess: str, controls0=None):
-    """The starting control history (N, 3): `controls0` if given, else the LQR guess or zero."""
+def initial_guess(fmap: DiscreteMap, params: ScenarioParams, guess: str, controls0=None,
+                  chiefs=None):
+    """The starting control history (N, 3): `controls0` if given, else the LQR guess or zero
+    (`chiefs`: see `lqr_guess`)."""
     if controls0 is not None:
         return jnp.asarray(controls0, dtype=jnp.float64)
     if guess == "lqr":
-        return lqr_guess(fmap, params)
+        return lqr_guess(fmap, params, chiefs)
     if guess == "zero":
         return jnp.zeros((params.n_steps, 3))
     raise ValueError(f"unknown guess {guess!r}: choose one of {', '.join(GUESSES)}")
@@ -90,9 +93,8 @@ def solve_mpsp(params: ScenarioParams, *, model: str = "truth", scheme: str = "r
     fmap = DiscreteMap(MODELS[model], scheme)
     dyn = params.dynamics
     x0 = fmap.model.initial_state(initial_state(params), dyn)
-    U0 = initial_guess(fmap, params, guess, controls0)
-
     chiefs = fmap.chiefs(params.n_steps, dyn, params.dt)
+    U0 = initial_guess(fmap, params, guess, controls0, chiefs)
 
     # The iteration carries only the controls: each update rolls the states out again (inside
     # the batched kernel, one chunk of scenarios at a time, where they stay in cache), and
