@@ -187,10 +187,11 @@ def batched_terminal(fmap: DiscreteMap, batched: bool = True):
     return batch_last(single, chunk) if batched else single
 
 
-def batched_linear_feedback_rollout(fmap: DiscreteMap):
+def batched_linear_feedback_rollout(fmap: DiscreteMap, batched: bool = True):
     """`rollout(K, ref, x0, chiefs, dyn, dt) -> U` (N, m): the controls of the closed loop
     U_k = −K·h(X_k) + ref_k, X_{k+1} = F_k(X_k, U_k) through the discrete map (h the model's
-    Hill output; `K` (m, 6), `ref` (N, m)), one scan; batch last (chunked) when vmapped."""
+    Hill output; `K` (m, 6), `ref` (N, m)), one scan; batch last (chunked) when vmapped
+    (`batched=False`: the one-scenario scan alone, which reverse mode can differentiate)."""
     def single(K, ref, x0, chiefs, dyn, dt):
         def step(x, chief_ref):
             chief, r = chief_ref
@@ -210,7 +211,7 @@ def batched_linear_feedback_rollout(fmap: DiscreteMap):
 
         return jax.lax.scan(step, x0, (chiefs, ref))[1]
 
-    return batch_last(single, chunk)
+    return batch_last(single, chunk) if batched else single
 
 
 def _hill(fmap: DiscreteMap) -> bool:

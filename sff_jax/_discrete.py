@@ -24,26 +24,29 @@ def chiefs_at_nodes(model: Model, params: DynamicsParams, n_steps: int, dt: Scal
     """`model.chief` at t_k + c_i Δt for k = 0…N−1 and the fractions c_i of `nodes` (static,
     in [0, 1]): a pytree with leaves (N, len(nodes)), vectorised over time.
 
-    Each distinct time is evaluated once (a Kepler solve for the Keplerian chief): a node that
-    repeats within a step, and the step ends c = 0 and c = 1, which neighbouring steps share
-    (t_k + Δt = t_{k+1}), come from one evaluation on the grid t_0…t_N.
+    Each distinct time is evaluated once, all in one vectorised call (one Kepler solve each for
+    the Keplerian chief): a node that repeats within a step, and the step ends c = 0 and c = 1,
+    which neighbouring steps share (t_k + Δt = t_{k+1}), come from one evaluation.
     """
     nodes = np.asarray(nodes, dtype=float)
     inner = np.unique(nodes[(nodes > 0.0) & (nodes < 1.0)])
+    q = len(inner)
+    n_ends = n_steps + 1 if np.any((nodes == 0.0) | (nodes == 1.0)) else 0
     k = jnp.arange(n_steps, dtype=jnp.float64)
-    at = jax.vmap(model.chief, in_axes=(0, None))
-    needs_ends = bool(np.any((nodes == 0.0) | (nodes == 1.0)))
-    ends = at(dt * jnp.arange(n_steps + 1, dtype=jnp.float64), params) if needs_ends else None
-    mids = [at((k + c) * dt, params) for c in inner]
+    times = jnp.concatenate([dt * jnp.arange(n_ends, dtype=jnp.float64),
+                             ((k[:, None] + inner[None, :]) * dt).reshape(-1)])
+    values = jax.vmap(model.chief, in_axes=(0, None))(times, params)
 
-    def column(c):
+    def column(leaf, c):
         if c == 0.0:
-            return jax.tree.map(lambda leaf: leaf[:-1], ends)
+            return leaf[:n_steps]
         if c == 1.0:
-            return jax.tree.map(lambda leaf: leaf[1:], ends)
-        return mids[int(np.searchsorted(inner, c))]
+            return leaf[1:n_ends]
+        j = n_ends + int(np.searchsorted(inner, c))
+        return leaf[j:n_ends + n_steps * q:q]
 
-    return jax.tree.map(lambda *cols: jnp.stack(cols, axis=1), *[column(c) for c in nodes])
+    return jax.tree.map(lambda leaf: jnp.stack([column(leaf, c) for c in nodes], axis=1),
+                        values)
 
 
 class DiscreteMap(eqx.Module):

@@ -153,7 +153,7 @@ def solve_gmpsp(params: ScenarioParams, *, model: str = "truth", guess: str = "l
                              f"{', '.join(INTEGRATIONS)}")
     m = MODELS[model]
     dyn, dt, n = params.dynamics, params.dt, params.n_steps
-    U0 = initial_guess(DiscreteMap(m, "rk4"), params, guess, controls0)
+    U0 = initial_guess(DiscreteMap(m, "rk4"), params, guess, controls0, batch_last=batch_last)
     x0_hill = initial_state(params)
     x0 = m.initial_state(x0_hill, dyn)
     fwd_chiefs = None if forward == "adaptive" else _stage_chiefs(m, dyn, n, dt, forward, False)

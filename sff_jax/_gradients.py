@@ -213,7 +213,7 @@ def unrolled_controls(config: SolveConfig, params: ScenarioParams, iterations: i
     model = MODELS[config.model]
     dyn, dt = params.dynamics, params.dt
     fmap = DiscreteMap(model, config.scheme if config.method == "mpsp" else "rk4")
-    U0 = initial_guess(fmap, params, config.guess)
+    U0 = initial_guess(fmap, params, config.guess, batch_last=False)  # differentiated
     x0 = model.initial_state(initial_state(params), dyn)
     r_k = dt * params.r_weight
     target = target_state(params)

@@ -24,13 +24,16 @@ GUESSES = ("lqr", "zero")
 DEFAULT_OPTIONS = IterationOptions()
 
 
-def lqr_guess(fmap: DiscreteMap, params: ScenarioParams, chiefs=None) -> jax.Array:
+def lqr_guess(fmap: DiscreteMap, params: ScenarioParams, chiefs=None,
+              batch_last: bool = True) -> jax.Array:
     """The chapter-6 guess: the LQR tracker flown closed loop through the discrete map.
     `chiefs`: `fmap.chiefs(N, params.dynamics, Δt)` if the caller has them already.
 
     The tracker is linear in the state, U_k = −K·X_k + ref_k with ref_k = its output at X = 0
     (the reference and feed-forward terms, computed for all steps at once); under vmap the
-    closed loop runs batch last (`batched_linear_feedback_rollout`)."""
+    closed loop runs batch last (`batched_linear_feedback_rollout`). `batch_last=False` keeps
+    the one-scenario scan under vmap too: needed to differentiate through the guess in reverse
+    mode, which `custom_vmap` does not support."""
     tracker, _ = lqr_tracker(params)
     dyn = params.dynamics
     x0 = fmap.model.initial_state(initial_state(params), dyn)
@@ -38,17 +41,18 @@ def lqr_guess(fmap: DiscreteMap, params: ScenarioParams, chiefs=None) -> jax.Arr
         chiefs = fmap.chiefs(params.n_steps, dyn, params.dt)
     ts = params.dt * jnp.arange(params.n_steps, dtype=jnp.float64)
     ref = jax.vmap(lambda t: tracker(t, jnp.zeros(6), None)[0])(ts)
-    return batched_linear_feedback_rollout(fmap)(tracker.K, ref, x0, chiefs, dyn, params.dt)
+    rollout = batched_linear_feedback_rollout(fmap, batched=batch_last)
+    return rollout(tracker.K, ref, x0, chiefs, dyn, params.dt)
 
 
 def initial_guess(fmap: DiscreteMap, params: ScenarioParams, guess: str, controls0=None,
-                  chiefs=None):
+                  chiefs=None, batch_last: bool = True):
     """The starting control history (N, 3): `controls0` if given, else the LQR guess or zero
-    (`chiefs`: see `lqr_guess`)."""
+    (`chiefs`, `batch_last`: see `lqr_guess`)."""
     if controls0 is not None:
         return jnp.asarray(controls0, dtype=jnp.float64)
     if guess == "lqr":
-        return lqr_guess(fmap, params, chiefs)
+        return lqr_guess(fmap, params, chiefs, batch_last)
     if guess == "zero":
         return jnp.zeros((params.n_steps, 3))
     raise ValueError(f"unknown guess {guess!r}: choose one of {', '.join(GUESSES)}")
@@ -94,7 +98,7 @@ def solve_mpsp(params: ScenarioParams, *, model: str = "truth", scheme: str = "r
     dyn = params.dynamics
     x0 = fmap.model.initial_state(initial_state(params), dyn)
     chiefs = fmap.chiefs(params.n_steps, dyn, params.dt)
-    U0 = initial_guess(fmap, params, guess, controls0, chiefs)
+    U0 = initial_guess(fmap, params, guess, controls0, chiefs, batch_last)
 
     # The iteration carries only the controls: each update rolls the states out again (inside
     # the batched kernel, one chunk of scenarios at a time, where they stay in cache), and

@@ -7,6 +7,10 @@ N = 2000, say). The controlling process makes one fresh cache directory before a
 kernel starts (they inherit `JAX_COMPILATION_CACHE_DIR`) and deletes it at the end, so a run
 never reads programs compiled by an earlier one. A `JAX_COMPILATION_CACHE_DIR` you set yourself
 is used as it is and left in place.
+
+Tests marked `slow` (over a minute each here) and the notebooks start first, shared between the
+workers: with `--dist worksteal` the workers then end on short tests and finish together,
+instead of one idling while the other runs a long test that happened to be collected last.
 """
 
 import os
@@ -29,6 +33,42 @@ import sff_jax  # noqa: E402, F401  (enables jax_enable_x64)
 def _float64():
     assert jax.config.jax_enable_x64, "sff_jax must run in float64"
     yield
+
+
+def _heavy(item) -> bool:
+    return item.get_closest_marker("slow") is not None or \
+        item.get_closest_marker("notebook") is not None
+
+
+def _module_fixtures(item) -> set[str]:
+    defs = getattr(getattr(item, "_fixtureinfo", None), "name2fixturedefs", {})
+    return {name for name, d in defs.items() if d and d[-1].scope == "module"}
+
+
+def pytest_collection_modifyitems(config, items):
+    """Order for `--dist worksteal`, which hands worker i the i-th contiguous share of the list
+    and later lets an idle worker take tests from the end of a busy one's share: the long
+    tests are dealt round-robin to the front of each share (tests of one module with a
+    module-scoped fixture stay together), the short ones fill the shares up."""
+    workers = max(int(os.environ.get("PYTEST_XDIST_WORKER_COUNT", "1")), 1)
+    heavy = [it for it in items if _heavy(it)]
+    light = [it for it in items if not _heavy(it)]
+    groups = []
+    for item in heavy:
+        if groups and _module_fixtures(item) & _module_fixtures(groups[-1][-1]):
+            groups[-1].append(item)  # one set-up of the fixture they share
+        else:
+            groups.append([item])
+    shares = [[] for _ in range(workers)]
+    for i, group in enumerate(groups):
+        shares[i % workers].extend(group)
+    size = -(-len(items) // workers)
+    ordered = []
+    for share in shares:
+        take = max(size - len(share), 0)
+        ordered += share + light[:take]
+        light = light[take:]
+    items[:] = ordered + light
 
 
 def pytest_unconfigure(config):

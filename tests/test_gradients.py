@@ -31,6 +31,7 @@ def _effort(config, build):
     return lambda x, base: sj.differentiable_solve(build(x, base), config, truth=False).effort
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("group", ["kepler", "j2"])
 def test_implicit_gradients_match_finite_differences(group):
     """All keys, MPSP-RK4: thesis-mpsp-ecc and two own e >= 0.3 scenarios on the Kepler model
@@ -67,6 +68,7 @@ def test_implicit_gradients_match_finite_differences(group):
         assert abs(float(g_r[0])) * scenario.r_weight <= 1e-12 * float(f_r(r, base_j))
 
 
+@pytest.mark.slow
 def test_euler_map_and_gmpsp_gradients_match_finite_differences():
     scenario = _own(0.3, 15000.0, 20.0, 30.0)
     keys = ("chief.e", "chief.nu0_deg", "deputy.final.rho_km", "transfer.tf_s",
@@ -80,6 +82,7 @@ def test_euler_map_and_gmpsp_gradients_match_finite_differences():
         assert check.max_relative_error <= 1e-5, (config, check)
 
 
+@pytest.mark.slow
 def test_unrolled_gradient_equals_implicit_at_convergence():
     scenario = sj.PRESETS["thesis-mpsp-ecc"]
     keys = ("chief.e", "deputy.initial.theta_deg", "deputy.final.rho_km", "transfer.tf_s")
@@ -162,6 +165,7 @@ def test_grad_cli_rejects_bad_keys_before_compute(capsys):
                  "--mode", "unrolled"]) == 2
 
 
+@pytest.mark.slow
 def test_optax_phase_design_lands_on_the_grid_optimum():
     """Adam on θ_f (implicit gradients, two eccentricities at once) against a brute-force
     10° grid of the same Δv objective: within the grid's resolution, and no worse."""

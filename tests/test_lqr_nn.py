@@ -91,6 +91,7 @@ def chapter8():
     return out
 
 
+@pytest.mark.slow
 def test_lqr_nn_on_lqrnn_physical_beats_lqr_by_two_orders(chapter8):
     r = chapter8["lqrnn-physical"]
     lqr, nn, sdre = _position(r["lqr"]), _position(r["lqr_nn"]), _position(r["sdre_known"])
@@ -99,6 +100,7 @@ def test_lqr_nn_on_lqrnn_physical_beats_lqr_by_two_orders(chapter8):
     assert r["identified"] < 1e-2
 
 
+@pytest.mark.slow
 def test_lqr_nn_on_thesis_lqrnn_removes_the_model_error(chapter8):
     """On the thesis' own scenario LQR's error (65 m) is not all model error: the nominal LQR
     on its own, exact model ends 2.6 m off at t_f (its closed loop has not settled). The
@@ -112,6 +114,7 @@ def test_lqr_nn_on_thesis_lqrnn_removes_the_model_error(chapter8):
     assert r["identified"] < 1e-2
 
 
+@pytest.mark.slow
 def test_batch_over_scenarios_and_hyperparameters_equals_single_runs():
     base = sj.get_scenario("lqrnn-physical").replace(tf_s=100.0)
     table = sweep_table({"plant_e": "0.02:0.08:2"})

@@ -132,6 +132,7 @@ def test_forced_four_device_cpu_run_equals_one_device(tmp_path):
     np.testing.assert_allclose(four["terminal_error_km"], one["terminal_error_km"], atol=1e-11)
 
 
+@pytest.mark.slow
 def test_bench_json_has_the_documented_fields(capsys):
     assert main(["bench", "--methods", "mpsp,gmpsp", "--batch", "1", "--N", "200,400",
                  "--repeats", "3", "--json"]) == 0
