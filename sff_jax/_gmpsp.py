@@ -24,9 +24,10 @@ truth plant, so any integration error shows in the reported terminal error.
 import equinox as eqx
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from . import _batch_last
-from ._discrete import DiscreteMap, chiefs_at_nodes
+from ._discrete import RK4_NODES, DiscreteMap, chiefs_at_nodes
 from ._hill_kernel import hill_gmpsp_chunk_update, solve_update
 from ._models import MODELS, Model
 from ._mpsp import DEFAULT_OPTIONS, initial_guess
@@ -45,6 +46,28 @@ def _stage_chiefs(model: Model, params, n_steps: int, dt, method: str, backward:
     forward stages t_k + c_i Δt, or backward ones t_{k+1} − c_i Δt."""
     c = stage_nodes(method)
     return chiefs_at_nodes(model, params, n_steps, dt, 1.0 - c if backward else c)
+
+
+def _solver_chiefs(model: Model, params, n_steps: int, dt, forward: str, adjoint: str):
+    """The chief quantities G-MPSP needs, from one vectorised evaluation (`chiefs_at_nodes`
+    over the union of the nodes, so shared times are evaluated once): those of the RK4 guess
+    (a tuple as `DiscreteMap.chiefs` gives), the forward stages (`_stage_chiefs(…, False)`, or
+    None for the adaptive forward) and the backward ones (or a placeholder for the adaptive
+    adjoint)."""
+    parts = [np.asarray(RK4_NODES)]
+    if forward != "adaptive":
+        parts.append(stage_nodes(forward))
+    if adjoint != "adaptive":
+        parts.append(1.0 - stage_nodes(adjoint))
+    stacked = chiefs_at_nodes(model, params, n_steps, dt, np.concatenate(parts))
+    bounds = np.cumsum([0] + [len(p) for p in parts])
+    columns = [jax.tree.map(lambda leaf, lo=lo, hi=hi: leaf[:, lo:hi], stacked)
+               for lo, hi in zip(bounds[:-1], bounds[1:], strict=True)]
+    guess = tuple(jax.tree.map(lambda leaf, i=i: leaf[:, i], columns[0])
+                  for i in range(len(RK4_NODES)))
+    fwd = None if forward == "adaptive" else columns[1]
+    adj = jnp.zeros(n_steps) if adjoint == "adaptive" else columns[-1]
+    return guess, fwd, adj
 
 
 def fixed_step_rollout(model: Model, params, x0, U, dt, method: str, chiefs):
@@ -153,12 +176,11 @@ def solve_gmpsp(params: ScenarioParams, *, model: str = "truth", guess: str = "l
                              f"{', '.join(INTEGRATIONS)}")
     m = MODELS[model]
     dyn, dt, n = params.dynamics, params.dt, params.n_steps
-    U0 = initial_guess(DiscreteMap(m, "rk4"), params, guess, controls0, batch_last=batch_last)
+    guess_chiefs, fwd_chiefs, adj_chiefs = _solver_chiefs(m, dyn, n, dt, forward, adjoint)
+    U0 = initial_guess(DiscreteMap(m, "rk4"), params, guess, controls0, guess_chiefs,
+                       batch_last)
     x0_hill = initial_state(params)
     x0 = m.initial_state(x0_hill, dyn)
-    fwd_chiefs = None if forward == "adaptive" else _stage_chiefs(m, dyn, n, dt, forward, False)
-    adj_chiefs = (jnp.zeros(n) if adjoint == "adaptive"
-                  else _stage_chiefs(m, dyn, n, dt, adjoint, True))
     integrator = Integrator(rtol=rtol, atol=atol, throw=False)
 
     def single_rollout(U, x0, chiefs, dyn, dt):
