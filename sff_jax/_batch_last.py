@@ -192,26 +192,27 @@ def batched_linear_feedback_rollout(fmap: DiscreteMap, batched: bool = True):
     U_k = −K·h(X_k) + ref_k, X_{k+1} = F_k(X_k, U_k) through the discrete map (h the model's
     Hill output; `K` (m, 6), `ref` (N, m)), one scan; batch last (chunked) when vmapped
     (`batched=False`: the one-scenario scan alone, which reverse mode can differentiate)."""
-    def single(K, ref, x0, chiefs, dyn, dt):
+    single = _closed_loop(fmap, fmap.model.to_hill, jnp.matmul)
+    if not batched:
+        return single
+    chunk = _closed_loop(map_last(fmap),
+                         jax.vmap(fmap.model.to_hill, in_axes=-1, out_axes=-1),
+                         lambda K, X: (K * X[None]).sum(axis=1))
+    return batch_last(single, chunk)
+
+
+def _closed_loop(fmap: DiscreteMap, to_hill, matvec):
+    """The scan of `batched_linear_feedback_rollout` for one layout (one scenario, or batch
+    last with `map_last`, the vmapped Hill output and a broadcast matrix-vector product)."""
+    def rollout(K, ref, x0, chiefs, dyn, dt):
         def step(x, chief_ref):
             chief, r = chief_ref
-            u = r - K @ fmap.model.to_hill(x, dyn)
+            u = r - matvec(K, to_hill(x, dyn))
             return fmap.step(chief, x, u, dyn, dt), u
 
         return jax.lax.scan(step, x0, (chiefs, ref))[1]
 
-    fmap_last = map_last(fmap)
-    to_hill = jax.vmap(fmap.model.to_hill, in_axes=-1, out_axes=-1)
-
-    def chunk(K, ref, x0, chiefs, dyn, dt):
-        def step(x, chief_ref):
-            chief, r = chief_ref
-            u = r - (K * to_hill(x, dyn)[None]).sum(axis=1)
-            return fmap_last.step(chief, x, u, dyn, dt), u
-
-        return jax.lax.scan(step, x0, (chiefs, ref))[1]
-
-    return batch_last(single, chunk) if batched else single
+    return rollout
 
 
 def _hill(fmap: DiscreteMap) -> bool:

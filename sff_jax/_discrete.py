@@ -87,14 +87,6 @@ class DiscreteMap(eqx.Module):
         k4 = f(c1, x + dt * k3, u, params)
         return x + dt / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
 
-    def __call__(self, t: ScalarLike, x: Array, u: Control, params: DynamicsParams,
-                 dt: ScalarLike) -> Array:
-        """X_{k+1} = F(X_k, U_k) for a step starting at time t (s)."""
-        c = self.model.chief
-        chief = ((c(t, params),) if self.scheme == "euler"
-                 else (c(t, params), c(t + 0.5 * dt, params), c(t + dt, params)))
-        return self.step(chief, x, u, params, dt)
-
     def rollout(self, x0: Array, controls: Float[Array, "N 3"], params: DynamicsParams,
                 dt: ScalarLike, chiefs=None) -> Float[Array, "N+1 n"]:
         """States X_0…X_N of the model under `controls` (one `lax.scan`)."""

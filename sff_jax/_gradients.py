@@ -33,7 +33,13 @@ import jax.numpy as jnp
 from . import _small_linalg as small_linalg
 from ._custom_types import Array, Float
 from ._discrete import DiscreteMap
-from ._gmpsp import _stage_chiefs, fixed_step_rollout, gmpsp_sensitivities, solve_gmpsp
+from ._gmpsp import (
+    _solver_chiefs,
+    _stage_chiefs,
+    fixed_step_rollout,
+    gmpsp_sensitivities,
+    solve_gmpsp,
+)
 from ._models import MODELS
 from ._mpsp import initial_guess, mpsp_sensitivities, solve_mpsp
 from ._params import ScenarioParams
@@ -213,21 +219,23 @@ def unrolled_controls(config: SolveConfig, params: ScenarioParams, iterations: i
     model = MODELS[config.model]
     dyn, dt = params.dynamics, params.dt
     fmap = DiscreteMap(model, config.scheme if config.method == "mpsp" else "rk4")
-    U0 = initial_guess(fmap, params, config.guess, batch_last=False)  # differentiated
+    if config.method == "mpsp":
+        chiefs = guess_chiefs = fmap.chiefs(params.n_steps, dyn, dt)
+    else:
+        guess_chiefs, fwd_chiefs, adj_chiefs = _solver_chiefs(model, dyn, params.n_steps, dt,
+                                                              "dopri8", "bosh3")
+    U0 = initial_guess(fmap, params, config.guess, chiefs=guess_chiefs,
+                       batch_last=False)  # differentiated
     x0 = model.initial_state(initial_state(params), dyn)
     r_k = dt * params.r_weight
     target = target_state(params)
     if config.method == "mpsp":
-        chiefs = fmap.chiefs(params.n_steps, dyn, dt)
-
         def states_of(U):
             return fmap.rollout(x0, U, dyn, dt, chiefs)
 
         def sensitivities(U, states):
             return mpsp_sensitivities(fmap, dyn, dt, U, states, chiefs)
     else:
-        fwd_chiefs = _stage_chiefs(model, dyn, params.n_steps, dt, "dopri8", False)
-        adj_chiefs = _stage_chiefs(model, dyn, params.n_steps, dt, "bosh3", True)
         integrator = Integrator(throw=False)
 
         def states_of(U):
