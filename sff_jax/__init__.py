@@ -3,7 +3,8 @@
 Importing `sff_jax` turns on JAX's float64 mode (`jax_enable_x64`): every computation in this
 package is float64 and position errors of 1e-9 km must be representable. This is announced here
 and in the README because it is process-wide. It also asks XLA:CPU to compile small loops as
-single functions (see `sff_jax._xla_flags`; opt out with `SFF_JAX_KEEP_XLA_FLAGS=1`).
+single functions and to prefer 512-bit vectors (see `sff_jax._xla_flags`; opt out with
+`SFF_JAX_KEEP_XLA_FLAGS=1`).
 """
 
 from ._xla_flags import configure_xla_flags as _configure_xla_flags

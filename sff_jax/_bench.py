@@ -214,7 +214,8 @@ def format_bench(report: dict) -> str:
     """The report as a text table."""
     lines = [f"device {report['device']} x{report['devices']}, {report['dtype']}, "
              f"{report['cores']} cores, jax {report['versions']['jax']}, model {report['model']}, "
-             f"medians of {report['repeats']}"]
+             f"medians of {report['repeats']}",
+             f"XLA_FLAGS {report.get('xla_flags') or '(none)'}"]
     lines.append(f"{'method':<11} {'batch':>5} {'N':>6} {'iter [ms]':>10} {'iter/scn [ms]':>13} "
                  f"{'solve [s]':>10} {'scn/s':>9} {'it':>3} {'compile [s]':>11} "
                  f"{'effort':>12} {'truth err [km]':>14}")

@@ -1,5 +1,5 @@
-"""What a run was measured on: device, dtype, package versions, core count (recorded by
-`sff-jax bench` and in a sweep's metadata)."""
+"""What a run was measured on: device, dtype, package versions, core count and the XLA flags
+in force (recorded by `sff-jax bench` and in a sweep's metadata)."""
 
 import os
 from importlib.metadata import PackageNotFoundError, version
@@ -11,7 +11,8 @@ PACKAGES = ("jax", "jaxlib", "diffrax", "equinox", "numpy")
 
 
 def environment() -> dict:
-    """Device (kind and backend), device count, default float dtype, versions, CPU cores."""
+    """Device (kind and backend), device count, default float dtype, versions, CPU cores, and
+    `XLA_FLAGS` (with the options `sff_jax` adds at import, `sff_jax._xla_flags`)."""
     versions = {}
     for name in PACKAGES:
         try:
@@ -20,4 +21,5 @@ def environment() -> dict:
             versions[name] = None
     return {"device": f"{jax.devices()[0].device_kind} ({jax.default_backend()})",
             "devices": len(jax.devices()), "dtype": str(jnp.zeros(()).dtype),
-            "versions": versions, "cores": os.cpu_count()}
+            "versions": versions, "cores": os.cpu_count(),
+            "xla_flags": os.environ.get("XLA_FLAGS", "")}

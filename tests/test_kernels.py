@@ -12,7 +12,7 @@ from sff_jax import _batch_last, _hill_kernel
 from sff_jax._gmpsp import solve_gmpsp
 from sff_jax._mpsp import solve_mpsp
 from sff_jax._rk import TABLEAUX, rk_step, stage_nodes
-from sff_jax._xla_flags import SMALL_LOOP_OPTION, configure_xla_flags
+from sff_jax._xla_flags import SMALL_LOOP_OPTION, VECTOR_WIDTH_FLAG, configure_xla_flags
 
 
 def _batch(n_scenarios, tf_s=300.0):
@@ -84,15 +84,21 @@ def test_unverified_solve_says_so_with_nan_truth_errors():
     assert float(jnp.linalg.norm(sol.predicted_terminal_error[0::2])) <= 1e-9
 
 
-def test_xla_flag_is_added_once_and_never_over_a_users_setting():
+def test_xla_flags_are_added_once_and_never_over_a_users_setting():
     env = {}
-    assert configure_xla_flags(env) and SMALL_LOOP_OPTION in env["XLA_FLAGS"]
+    assert configure_xla_flags(env)
+    assert SMALL_LOOP_OPTION in env["XLA_FLAGS"] and VECTOR_WIDTH_FLAG in env["XLA_FLAGS"]
     assert not configure_xla_flags(env)  # already there
-    user = "--xla_backend_extra_options=foo=1"
+    user = "--xla_backend_extra_options=foo=1 --xla_cpu_prefer_vector_width=256"
     mine = {"XLA_FLAGS": user}
     assert not configure_xla_flags(mine) and mine["XLA_FLAGS"] == user
+    width_only = {"XLA_FLAGS": "--xla_cpu_prefer_vector_width=128"}
+    assert configure_xla_flags(width_only)
+    assert width_only["XLA_FLAGS"].split() == ["--xla_cpu_prefer_vector_width=128",
+                                               f"--xla_backend_extra_options={SMALL_LOOP_OPTION}"]
     keep = {"SFF_JAX_KEEP_XLA_FLAGS": "1", "XLA_FLAGS": "--xla_force_host_platform_device_count=2"}
-    assert not configure_xla_flags(keep) and "extra" not in keep["XLA_FLAGS"]
+    assert not configure_xla_flags(keep)
+    assert keep["XLA_FLAGS"] == "--xla_force_host_platform_device_count=2"
 
 
 @pytest.mark.parametrize("name", ["hcw", "kepler"])

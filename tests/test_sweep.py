@@ -137,7 +137,7 @@ def test_bench_json_has_the_documented_fields(capsys):
     assert main(["bench", "--methods", "mpsp,gmpsp", "--batch", "1", "--N", "200,400",
                  "--repeats", "3", "--json"]) == 0
     report = json.loads(capsys.readouterr().out)
-    for key in ("device", "dtype", "versions", "cores", "results"):
+    for key in ("device", "dtype", "versions", "cores", "xla_flags", "results"):
         assert key in report
     assert report["dtype"] == "float64" and len(report["results"]) == 4
     for row in report["results"]:
