@@ -30,7 +30,13 @@ to one tight loop, while the dense kernel's nine tangents, batched, vectorise we
 measured and slower (update per scenario, 64 scenarios): the same reverse sweep with W by
 columns (2.6 ms); the nine-column step Jacobians of all N steps at once outside the scan,
 vectorised over (N, G), then only the 6×9 products in the scan: the Jacobians alone cost
-0.5–0.9 ms (their intermediates leave the cache), the product scan 0.13 ms.
+0.5–0.9 ms (their intermediates leave the cache), the product scan 0.13 ms. Later, against
+the dense kernel's 1.06 ms: its nine tangents carried as six rows (9, G) through the four
+stages with J from `acceleration_jacobian` (2.38 ms); `jax.vjp` of the batch-last step vmapped
+over the six rows of W, which needs no separate W products (2.09 ms); the Jacobians of blocks
+of 4–32 steps vectorised over (steps, G) inside the reverse scan, then the products for the
+block's steps (1.69–3.66 ms). (All with XLA's default 256-bit vectors; `sff_jax._xla_flags`
+now asks for 512, which speeds every kernel here up.)
 """
 
 import jax
