@@ -13,11 +13,12 @@ one after another (`lax.map`).
 
 `batch_last(single, chunk_kernel)` wraps any one-scenario function with
 `jax.custom_batching.custom_vmap`: called for one scenario it is the one-scenario code; under
-`vmap` it runs the chunk kernel. `batched_update` is MPSP's update this way (this kernel, or,
-for the second-order Hill models under the Euler map, the acceleration-rows kernel of
-`sff_jax._hill_kernel`), `batched_terminal` its evaluation of Y_N; G-MPSP's forward rollout
-and adjoint use the same wrapper. The results are the same sums in another order (agreement
-to rounding, tested).
+`vmap` it runs the chunk kernel. `batched_iterations` is MPSP's whole iteration this way: on
+each chunk the loop runs with the batch last and calls `chunk_update` (this kernel, or, for the
+second-order Hill models under the Euler map, the acceleration-rows kernel of
+`sff_jax._hill_kernel`) and `chunk_terminal` (its evaluation of Y_N) directly, so nothing is
+transposed inside the loop. G-MPSP's forward rollout and adjoint use the same wrapper around
+each call. The results are the same sums in another order (agreement to rounding, tested).
 
 Each update rolls the states out again inside its chunk (`map_last`) instead of taking
 them from the iteration's carry: the (batch, N+1, n) history then never crosses main memory
@@ -34,6 +35,7 @@ from ._discrete import DiscreteMap
 from ._hill_kernel import STEP_ADJOINTS as HILL_SCHEMES
 from ._hill_kernel import hill_chunk_terminal, hill_chunk_update, second_order_field, solve_update
 from ._models import Model
+from ._static_programming import IterationOptions, iterate
 
 CHUNK = 64
 """Scenarios per chunk of the batch-last kernel."""
@@ -163,28 +165,50 @@ def batch_last(single, chunk_kernel):
     return fn
 
 
-def batched_update(fmap: DiscreteMap, single_update):
-    """`single_update(U, x0, dY, chiefs, dyn, dt, r_k) -> (U_new, cond)` for one scenario,
-    made to run `chunk_update` (batch last, chunked) when vmapped: `hill_chunk_update` for
-    the second-order models under the Euler map."""
-    kernel = hill_chunk_update if _hill(fmap) else chunk_update
-    return batch_last(single_update, lambda *args: kernel(fmap, *args))
-
-
-def batched_terminal(fmap: DiscreteMap, batched: bool = True):
-    """`terminal(U, x0, chiefs, dyn, dt) -> Y_N = h(X_N)`, the discrete map's terminal output
-    under `U`, made to run batch last (chunked) when vmapped (`batched=False`: the
-    one-scenario function alone)."""
+def chunk_terminal(fmap: DiscreteMap, U, x0, chiefs, dyn, dt):
+    """Y_N = h(X_N) (p, G) of G scenarios under `U` (N, m, G), batch last."""
     rollout = hill_chunk_terminal if _hill(fmap) else terminal_last
+    x_N = rollout(fmap, U, x0, chiefs, dyn, dt)
+    return jax.vmap(fmap.model.to_hill, in_axes=-1, out_axes=-1)(x_N, dyn)
 
-    def single(U, x0, chiefs, dyn, dt):
-        return fmap.model.to_hill(fmap.terminal(x0, U, dyn, dt, chiefs), dyn)
 
-    def chunk(U, x0, chiefs, dyn, dt):
-        x_N = rollout(fmap, U, x0, chiefs, dyn, dt)
-        return jax.vmap(fmap.model.to_hill, in_axes=-1, out_axes=-1)(x_N, dyn)
+def batched_iterations(fmap: DiscreteMap, single_update, options: IterationOptions,
+                       batched: bool = True):
+    """`iterations(U0, x0, chiefs, dyn, dt, r_k, target) -> IterationResult`: MPSP's whole
+    iteration (`sff_jax._static_programming.iterate`) from the guess `U0` (N, m) towards
+    `target` (p,), with `single_update(U, x0, dY, chiefs, dyn, dt, r_k) -> (U_new, cond)` and
+    the discrete map's terminal output h(X_N) as the evaluation.
 
-    return batch_last(single, chunk) if batched else single
+    Under `vmap` (`batched=True`) the iteration itself runs batch last, one chunk of `CHUNK`
+    scenarios at a time, calling the chunk kernels (`chunk_update` or `hill_chunk_update`,
+    `chunk_terminal`) directly: the loop carries the controls as (N, m, G), so the inputs (the
+    chief values above all) are laid out batch last once per solve, not once per update and
+    evaluation as when only the update and the evaluation are `batch_last` functions inside a
+    vmapped loop (XLA does not hoist those transposes out of the loop). Each chunk stops when
+    its own scenarios are done; results are the same sums as the one-scenario code (to
+    rounding). `batched=False`: the one-scenario iteration alone (plain `vmap`).
+    """
+    def single(U0, x0, chiefs, dyn, dt, r_k, target):
+        def evaluate(U):
+            return (), fmap.model.to_hill(fmap.terminal(x0, U, dyn, dt, chiefs), dyn)
+
+        return iterate(U0, evaluate,
+                       lambda U, _, dY: single_update(U, x0, dY, chiefs, dyn, dt, r_k),
+                       target, dt, options)
+
+    if not batched:
+        return single
+    kernel = hill_chunk_update if _hill(fmap) else chunk_update
+
+    def chunk(U0, x0, chiefs, dyn, dt, r_k, target):
+        def evaluate(U):
+            return (), chunk_terminal(fmap, U, x0, chiefs, dyn, dt)
+
+        return iterate(U0, evaluate,
+                       lambda U, _, dY: kernel(fmap, U, x0, dY, chiefs, dyn, dt, r_k),
+                       target, dt, options)
+
+    return batch_last(single, chunk)
 
 
 def batched_linear_feedback_rollout(fmap: DiscreteMap, batched: bool = True):

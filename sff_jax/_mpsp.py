@@ -11,14 +11,14 @@ import equinox as eqx
 import jax
 import jax.numpy as jnp
 
-from ._batch_last import batched_linear_feedback_rollout, batched_terminal, batched_update
+from ._batch_last import batched_iterations, batched_linear_feedback_rollout
 from ._discrete import DiscreteMap
 from ._lqr import lqr_tracker
 from ._models import MODELS
 from ._params import DynamicsParams, ScenarioParams
 from ._relative_orbit import initial_state, target_state
 from ._solution import Solution, score
-from ._static_programming import IterationOptions, closed_form_update, iterate
+from ._static_programming import IterationOptions, closed_form_update
 
 GUESSES = ("lqr", "zero")
 DEFAULT_OPTIONS = IterationOptions()
@@ -102,23 +102,16 @@ def solve_mpsp(params: ScenarioParams, *, model: str = "truth", scheme: str = "r
 
     # The iteration carries only the controls: each update rolls the states out again (inside
     # the batched kernel, one chunk of scenarios at a time, where they stay in cache), and
-    # the evaluation needs only X_N.
-    terminal = batched_terminal(fmap, batched=batch_last)
-
-    def evaluate(U):
-        return (), terminal(U, x0, chiefs, dyn, params.dt)
-
+    # the evaluation needs only X_N. Under vmap the whole iteration runs batch last
+    # (`batched_iterations`).
     def single_update(U, x0, dY, chiefs, dyn, dt, r_k):
         states = fmap.rollout(x0, U, dyn, dt, chiefs)
         B = mpsp_sensitivities(fmap, dyn, dt, U, states, chiefs)
         return closed_form_update(B, U, dY, r_k)
 
-    # One scenario: the code above; under vmap: the batch-last kernel (`_batch_last`).
-    update = batched_update(fmap, single_update) if batch_last else single_update
-    r_k = params.dt * params.r_weight
-    result = iterate(U0, evaluate,
-                     lambda U, _, dY: update(U, x0, dY, chiefs, dyn, params.dt, r_k),
-                     target_state(params), params.dt, options)
+    iterations = batched_iterations(fmap, single_update, options, batched=batch_last)
+    result = iterations(U0, x0, chiefs, dyn, params.dt, params.dt * params.r_weight,
+                        target_state(params))
     states = fmap.rollout(x0, result.controls, dyn, params.dt, chiefs)
     hill = jax.vmap(fmap.model.to_hill, in_axes=(0, None))(states, dyn)
     return score(f"mpsp-{scheme}", params, result.controls, hill, result.status,

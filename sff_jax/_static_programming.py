@@ -56,42 +56,50 @@ class IterationResult(eqx.Module):
     history: dict
 
 
-def iterate(U0: Float[Array, "N m"], evaluate: Callable, update: Callable,
-            target: Float[Array, " p"], dt: Array, options: IterationOptions) -> IterationResult:
+def iterate(U0: Float[Array, "N m ..."], evaluate: Callable, update: Callable,
+            target: Float[Array, "p ..."], dt: Array, options: IterationOptions) -> IterationResult:
     """Run the MPSP iteration from the guess `U0`.
 
-    `evaluate(U) -> (model states (N+1, n), Y_N (p,))` simulates the method's model;
+    `evaluate(U) -> (model states, Y_N (p,))` simulates the method's model;
     `update(U, model_states, dY) -> (U_new (N, m), cond(A_λ))` is the method's sensitivities
     followed by `closed_form_update`. History (length `max_iter` + 1, entry 0
     the guess, NaN past the last iterate): `dY_pos_km`, `dY_vel_km_s`, `rho_error_pct`,
     `effort` (∫|U|²dt) of each evaluated iterate.
+
+    Every array may carry trailing batch axes G (one scenario: none): then `U0` is (N, m, G),
+    `target` and Y_N (p, G), `dt` and cond (G,), the history (max_iter + 1, G), and each
+    scenario stops on its own rules (its carry frozen once it is done, as `vmap` of this
+    function would do) while the loop runs until every scenario is done. This is how the
+    batch-last MPSP kernels run the whole iteration on a chunk of scenarios
+    (`sff_jax._batch_last.batched_iterations`).
     """
     n_hist = options.max_iter + 1
-    nan = jnp.full((n_hist,), jnp.nan)
+    batch = U0.shape[2:]
+    nan = jnp.full((n_hist, *batch), jnp.nan)
+    slots = jnp.arange(n_hist).reshape((n_hist,) + (1,) * len(batch))
+
+    def norm(v):  # over the leading (component) axis
+        return jnp.linalg.norm(v, axis=0)
 
     def rho_pct(Y):
-        return (jnp.linalg.norm(Y[0::2]) - jnp.linalg.norm(target[0::2])) \
-            / jnp.linalg.norm(target[0::2]) * 100.0
+        return (norm(Y[0::2]) - norm(target[0::2])) / norm(target[0::2]) * 100.0
 
     def record(hist, i, dY, Y, U):
-        return {
-            "dY_pos_km": hist["dY_pos_km"].at[i].set(jnp.linalg.norm(dY[0::2])),
-            "dY_vel_km_s": hist["dY_vel_km_s"].at[i].set(jnp.linalg.norm(dY[1::2])),
-            "rho_error_pct": hist["rho_error_pct"].at[i].set(rho_pct(Y)),
-            "effort": hist["effort"].at[i].set(jnp.sum(U**2) * dt),
-        }
+        new = {"dY_pos_km": norm(dY[0::2]), "dY_vel_km_s": norm(dY[1::2]),
+               "rho_error_pct": rho_pct(Y), "effort": jnp.sum(U**2, axis=(0, 1)) * dt}
+        return {k: jnp.where(slots == i, new[k], hist[k]) for k in hist}
 
     states0, Y0 = evaluate(U0)
     hist0 = record({k: nan for k in ("dY_pos_km", "dY_vel_km_s", "rho_error_pct", "effort")},
                    0, Y0 - target, Y0, U0)
 
     def converged(dY, Y, du):
-        return ((jnp.linalg.norm(dY[0::2]) <= options.pos_tol_km)
-                & (jnp.linalg.norm(dY[1::2]) <= options.vel_tol_km_s)
+        return ((norm(dY[0::2]) <= options.pos_tol_km)
+                & (norm(dY[1::2]) <= options.vel_tol_km_s)
                 & (jnp.abs(rho_pct(Y)) <= options.rho_tol_pct)
                 & (du <= options.du_tol))
 
-    def cond(carry):
+    def running(carry):
         _, _, _, _, i, done, _, _ = carry
         return (~done) & (i < options.max_iter)
 
@@ -99,11 +107,12 @@ def iterate(U0: Float[Array, "N m"], evaluate: Callable, update: Callable,
         U, states, Y, du, i, _, status, hist = carry
         dY = Y - target
         U_new, cond_num = update(U, states, dY)
-        bad_update = ~(cond_num < COND_LIMIT) | ~jnp.all(jnp.isfinite(U_new))
+        bad_update = ~(cond_num < COND_LIMIT) | ~jnp.all(jnp.isfinite(U_new), axis=(0, 1))
         U_new = jnp.where(bad_update, U, U_new)
         states_new, Y_new = evaluate(U_new)
-        diverged = ~jnp.all(jnp.isfinite(Y_new))
-        du_new = jnp.max(jnp.abs(U_new - U)) / jnp.maximum(jnp.max(jnp.abs(U_new)), 1e-300)
+        diverged = ~jnp.all(jnp.isfinite(Y_new), axis=0)
+        du_new = (jnp.max(jnp.abs(U_new - U), axis=(0, 1))
+                  / jnp.maximum(jnp.max(jnp.abs(U_new), axis=(0, 1)), 1e-300))
         i_new = i + 1
         hist = record(hist, i_new, Y_new - target, Y_new, U_new)
         done_ok = converged(Y_new - target, Y_new, du_new)
@@ -112,10 +121,17 @@ def iterate(U0: Float[Array, "N m"], evaluate: Callable, update: Callable,
                                      jnp.where(done_ok, Status.CONVERGED,
                                                Status.MAX_ITERATIONS))).astype(jnp.int32)
         done = bad_update | diverged | done_ok
-        return U_new, states_new, Y_new, du_new, i_new, done, status, hist
+        new = (U_new, states_new, Y_new, du_new, i_new, done, status, hist)
+        if not batch:
+            return new
+        # A batch: scenarios already done keep their carry (trailing batch axes broadcast).
+        active = running(carry)
+        return jax.tree.map(lambda n, o: jnp.where(active, n, o), new, carry)
 
-    init = (U0, states0, Y0, jnp.asarray(jnp.inf), jnp.array(0), jnp.array(False),
-            jnp.array(Status.MAX_ITERATIONS, dtype=jnp.int32), hist0)
-    U, states, _, _, i, _, status, hist = jax.lax.while_loop(cond, body, init)
+    init = (U0, states0, Y0, jnp.full(batch, jnp.inf), jnp.broadcast_to(jnp.asarray(0), batch),
+            jnp.zeros(batch, dtype=bool),
+            jnp.full(batch, Status.MAX_ITERATIONS, dtype=jnp.int32), hist0)
+    U, states, _, _, i, _, status, hist = jax.lax.while_loop(
+        lambda carry: jnp.any(running(carry)), body, init)
     return IterationResult(controls=U, model_states=states, status=status, iterations=i,
                            history=hist)

@@ -12,6 +12,7 @@ from sff_jax import _batch_last, _hill_kernel
 from sff_jax._gmpsp import solve_gmpsp
 from sff_jax._mpsp import solve_mpsp
 from sff_jax._rk import TABLEAUX, rk_step, stage_nodes
+from sff_jax._static_programming import IterationOptions, closed_form_update, iterate
 from sff_jax._xla_flags import SMALL_LOOP_OPTION, VECTOR_WIDTH_FLAG, configure_xla_flags
 
 
@@ -36,6 +37,46 @@ def test_batch_last_kernel_equals_plain_vmap_with_padding(monkeypatch, scheme):
     scale = float(jnp.max(jnp.abs(plain.controls)))
     np.testing.assert_allclose(fast.controls, plain.controls, rtol=0, atol=1e-12 * scale)
     np.testing.assert_allclose(fast.effort, plain.effort, rtol=1e-12)
+    for key, values in plain.history.items():  # NaN past each scenario's last iterate
+        np.testing.assert_allclose(fast.history[key], values, rtol=1e-9, atol=1e-15)
+
+
+def test_iterate_with_a_trailing_batch_axis_stops_each_scenario_on_its_own():
+    # A toy terminal map whose nonlinearity c sets how many updates a scenario needs (c = 0:
+    # linear, done after two updates; larger c: more), and one scenario whose update is
+    # refused (r_k = NaN: A_λ is not finite, status FAILED at once).
+    def terminal(U, c):
+        s = jnp.sum(U[:, 0])
+        return jnp.stack([s + c * s**3, jnp.sum(U[:, 1]) * (1.0 + c * s)])
+
+    def update(U, dY, c, r_k):
+        B = jax.jacfwd(terminal)(U, c).transpose(1, 0, 2)  # (N, p, m)
+        return closed_form_update(B, U, dY, r_k)
+
+    options = IterationOptions(max_iter=12)
+    target, dt = jnp.array([1.0, 0.5]), jnp.asarray(0.1)
+    c = jnp.array([0.0, 0.3, 2.0, 0.3])
+    r_k = jnp.array([1.0, 1.0, 1.0, jnp.nan])
+    U0 = jnp.zeros((4, 2))
+
+    def one(c, r_k):
+        return iterate(U0, lambda U: ((), terminal(U, c)),
+                       lambda U, _, dY: update(U, dY, c, r_k), target, dt, options)
+
+    plain = jax.vmap(one)(c, r_k)
+    last = iterate(jnp.broadcast_to(U0[..., None], (4, 2, 4)),
+                   lambda U: ((), jax.vmap(terminal, in_axes=(-1, 0), out_axes=-1)(U, c)),
+                   lambda U, _, dY: jax.vmap(update, in_axes=(-1, -1, 0, 0),
+                                             out_axes=(-1, 0))(U, dY, c, r_k),
+                   target[:, None], dt, options)
+    assert len(set(np.asarray(plain.iterations[:3]).tolist())) == 3  # three different counts
+    np.testing.assert_array_equal(plain.status, [sj.Status.CONVERGED] * 3 + [sj.Status.FAILED])
+    np.testing.assert_array_equal(last.status, plain.status)
+    np.testing.assert_array_equal(last.iterations, plain.iterations)
+    np.testing.assert_allclose(jnp.moveaxis(last.controls, -1, 0), plain.controls,
+                               rtol=1e-13, atol=1e-15)
+    for key, values in plain.history.items():
+        np.testing.assert_allclose(last.history[key].T, values, rtol=1e-13, atol=1e-15)
 
 
 def test_matmul_last_is_a_batched_matrix_product():
