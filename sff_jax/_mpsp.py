@@ -90,8 +90,9 @@ def solve_mpsp(params: ScenarioParams, *, model: str = "truth", scheme: str = "r
 
     `guess`: "lqr" (default) or "zero", or pass `controls0` (N, 3). The returned `Solution`
     has per-iteration `history`; its terminal error is re-simulated on the truth plant.
-    Under `jax.vmap`, the update runs the batch-last kernel of `sff_jax._batch_last`
-    (`batch_last=False`: plain vmap of the one-scenario code, same results to rounding).
+    Under `jax.vmap`, the whole iteration runs batch last on chunks of scenarios
+    (`sff_jax._batch_last.batched_iterations`; `batch_last=False`: plain vmap of the
+    one-scenario code, same results to rounding).
     `verify=False` skips the truth-plant re-simulation (truth errors NaN; for timing).
     """
     fmap = DiscreteMap(MODELS[model], scheme)
