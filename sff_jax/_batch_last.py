@@ -188,26 +188,22 @@ def batched_iterations(fmap: DiscreteMap, single_update, options: IterationOptio
     its own scenarios are done; results are the same sums as the one-scenario code (to
     rounding). `batched=False`: the one-scenario iteration alone (plain `vmap`).
     """
-    def single(U0, x0, chiefs, dyn, dt, r_k, target):
-        def evaluate(U):
-            return (), fmap.model.to_hill(fmap.terminal(x0, U, dyn, dt, chiefs), dyn)
+    def driver(terminal, update):
+        def iterations(U0, x0, chiefs, dyn, dt, r_k, target):
+            return iterate(U0, lambda U: ((), terminal(U, x0, chiefs, dyn, dt)),
+                           lambda U, _, dY: update(U, x0, dY, chiefs, dyn, dt, r_k),
+                           target, dt, options)
 
-        return iterate(U0, evaluate,
-                       lambda U, _, dY: single_update(U, x0, dY, chiefs, dyn, dt, r_k),
-                       target, dt, options)
+        return iterations
 
+    def single_terminal(U, x0, chiefs, dyn, dt):
+        return fmap.model.to_hill(fmap.terminal(x0, U, dyn, dt, chiefs), dyn)
+
+    single = driver(single_terminal, single_update)
     if not batched:
         return single
     kernel = hill_chunk_update if _hill(fmap) else chunk_update
-
-    def chunk(U0, x0, chiefs, dyn, dt, r_k, target):
-        def evaluate(U):
-            return (), chunk_terminal(fmap, U, x0, chiefs, dyn, dt)
-
-        return iterate(U0, evaluate,
-                       lambda U, _, dY: kernel(fmap, U, x0, dY, chiefs, dyn, dt, r_k),
-                       target, dt, options)
-
+    chunk = driver(lambda *a: chunk_terminal(fmap, *a), lambda *a: kernel(fmap, *a))
     return batch_last(single, chunk)
 
 

@@ -39,6 +39,10 @@ from ._solution import Solution, score
 from ._static_programming import IterationOptions, closed_form_update, iterate
 
 INTEGRATIONS = ("adaptive", *TABLEAUX)
+FORWARD = "dopri8"
+"""Default integration of the forward plant over each ZOH interval (one Dopri8 step)."""
+ADJOINT = "bosh3"
+"""Default integration of the backward adjoint over each interval (one Bosh3 step)."""
 
 
 def _stage_chiefs(model: Model, params, n_steps: int, dt, method: str, backward: bool):
@@ -157,7 +161,7 @@ def gmpsp_chunk_update(model: Model, method: str, U, states, dY, chiefs, dyn, dt
 @eqx.filter_jit
 def solve_gmpsp(params: ScenarioParams, *, model: str = "truth", guess: str = "lqr",
                 controls0=None, options: IterationOptions = DEFAULT_OPTIONS,
-                forward: str = "dopri8", adjoint: str = "bosh3",
+                forward: str = FORWARD, adjoint: str = ADJOINT,
                 rtol: float = 1e-12, atol: float = 1e-12, batch_last: bool = True,
                 verify: bool = True) -> Solution:
     """G-MPSP solve: same problem and stopping rules as `solve_mpsp`, with the plant's

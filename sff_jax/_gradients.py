@@ -34,6 +34,8 @@ from . import _small_linalg as small_linalg
 from ._custom_types import Array, Float
 from ._discrete import DiscreteMap
 from ._gmpsp import (
+    ADJOINT,
+    FORWARD,
     _solver_chiefs,
     _stage_chiefs,
     fixed_step_rollout,
@@ -88,7 +90,7 @@ def map_chiefs(config: SolveConfig, params: ScenarioParams):
     if config.method == "mpsp":
         return DiscreteMap(model, config.scheme).chiefs(params.n_steps, params.dynamics,
                                                         params.dt)
-    return _stage_chiefs(model, params.dynamics, params.n_steps, params.dt, "dopri8", False)
+    return _stage_chiefs(model, params.dynamics, params.n_steps, params.dt, FORWARD, False)
 
 
 def terminal_output(config: SolveConfig, params: ScenarioParams, U: Float[Array, "N 3"],
@@ -101,7 +103,7 @@ def terminal_output(config: SolveConfig, params: ScenarioParams, U: Float[Array,
     if config.method == "mpsp":
         states = DiscreteMap(model, config.scheme).rollout(x0, U, dyn, dt, chiefs)
     else:
-        states = fixed_step_rollout(model, dyn, x0, U, dt, "dopri8", chiefs)
+        states = fixed_step_rollout(model, dyn, x0, U, dt, FORWARD, chiefs)
     return model.to_hill(states[-1], dyn)
 
 
@@ -223,7 +225,7 @@ def unrolled_controls(config: SolveConfig, params: ScenarioParams, iterations: i
         chiefs = guess_chiefs = fmap.chiefs(params.n_steps, dyn, dt)
     else:
         guess_chiefs, fwd_chiefs, adj_chiefs = _solver_chiefs(model, dyn, params.n_steps, dt,
-                                                              "dopri8", "bosh3")
+                                                              FORWARD, ADJOINT)
     U0 = initial_guess(fmap, params, config.guess, chiefs=guess_chiefs,
                        batch_last=False)  # differentiated
     x0 = model.initial_state(initial_state(params), dyn)
@@ -239,10 +241,10 @@ def unrolled_controls(config: SolveConfig, params: ScenarioParams, iterations: i
         integrator = Integrator(throw=False)
 
         def states_of(U):
-            return fixed_step_rollout(model, dyn, x0, U, dt, "dopri8", fwd_chiefs)
+            return fixed_step_rollout(model, dyn, x0, U, dt, FORWARD, fwd_chiefs)
 
         def sensitivities(U, states):
-            return gmpsp_sensitivities(model, params, U, states, "bosh3", adj_chiefs,
+            return gmpsp_sensitivities(model, params, U, states, ADJOINT, adj_chiefs,
                                        integrator)
 
     def update(U, _):
