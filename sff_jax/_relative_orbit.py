@@ -43,3 +43,17 @@ def relative_orbit_rate(orbit: RelativeOrbitParams, t: ScalarLike,
     """Time derivative d/dt of `relative_orbit_state` (km/s, km/s²): Ẋ_d of a tracked orbit."""
     return jax.jvp(lambda s: relative_orbit_state(orbit, s, omega), (jnp.asarray(t, float),),
                    (jnp.ones(()),))[1]
+
+
+def separation_error_pct(position, target_position):
+    """%ρ_e of SPEC §4: (ρ − ρ_d)/ρ_d·100, with ρ = |(x, y, z)| of `position` and ρ_d of
+    `target_position` (km; the three components on the leading axis, any trailing batch axes).
+
+    A percentage of ρ_d is undefined for a rendezvous or co-location target (ρ_d = 0): it is NaN
+    there (JSON `null`), and the MPSP/G-MPSP stopping rule then relies on the position
+    tolerance alone. The division is guarded, so gradients elsewhere stay finite.
+    """
+    rho = jnp.linalg.norm(position, axis=0)
+    rho_d = jnp.linalg.norm(target_position, axis=0)
+    defined = rho_d > 0
+    return jnp.where(defined, (rho - rho_d) / jnp.where(defined, rho_d, 1.0) * 100.0, jnp.nan)

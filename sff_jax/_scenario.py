@@ -27,7 +27,12 @@ def _f64(value):
 def _check_number(key: str, value) -> float:
     if isinstance(value, bool) or not isinstance(value, int | float | np.floating | np.integer):
         raise ScenarioError(f"{key} = {value!r}: must be a number")
-    value = float(value)
+    try:
+        value = float(value)
+    except OverflowError:  # a TOML integer beyond float range (1 followed by 400 zeros)
+        digits = int(value.bit_length() * math.log10(2)) + 1
+        raise ScenarioError(f"{key} = (an integer of about {digits} digits): too large for a "
+                            "float64 number") from None
     if not math.isfinite(value):
         raise ScenarioError(f"{key} = {value}: must be a finite number (not NaN or infinity)")
     return value
@@ -129,9 +134,16 @@ class Scenario:
         if dt <= 0:
             raise ScenarioError(f"transfer.dt_s = {dt}: time step must be > 0 s")
         ratio = tf / dt
+        if not math.isfinite(ratio):
+            raise ScenarioError(f"transfer.tf_s / transfer.dt_s = {tf} / {dt}: the step count "
+                                "is beyond float range")
         if abs(ratio - round(ratio)) > 1e-9 * max(1.0, ratio):
             raise ScenarioError(f"transfer.tf_s / transfer.dt_s = {tf} / {dt} = {ratio:.10g}: "
                                 "the transfer time must be a whole number of time steps")
+        if round(ratio) < 1:
+            raise ScenarioError(f"transfer.dt_s = {dt}: the time step is longer than the "
+                                f"transfer time transfer.tf_s = {tf} (t_f/Δt rounds to "
+                                f"{round(ratio)} steps; at least 1 is needed)")
         mu = _check_number("model.mu_km3_s2", self.mu_km3_s2)
         if mu <= 0:
             raise ScenarioError(f"model.mu_km3_s2 = {mu}: gravitational parameter must be > 0")

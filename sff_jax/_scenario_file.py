@@ -87,15 +87,25 @@ def scenario_from_mapping(doc: dict, name: str = "custom") -> Scenario:
 
 def load_scenario(path: str | Path) -> Scenario:
     """Read a scenario TOML file (SPEC §9). Raises `ScenarioError` with the file and key named."""
+    if not str(path).strip():
+        raise ScenarioError("scenario file name is empty (an unset shell variable?)")
     path = Path(path)
     try:
-        text = path.read_text()
+        data = path.read_bytes()
     except OSError as err:
         raise ScenarioError(f"{path}: cannot read scenario file ({err.strerror})") from None
+    try:
+        text = data.decode("utf-8")
+    except UnicodeDecodeError as err:
+        line = data[:err.start].count(b"\n") + 1
+        raise ScenarioError(f"{path}: not UTF-8 text (byte 0x{data[err.start]:02x} on line "
+                            f"{line}); TOML files must be UTF-8") from None
     try:
         doc = tomllib.loads(text)
     except tomllib.TOMLDecodeError as err:
         raise ScenarioError(f"{path}: not valid TOML ({err})") from None
+    except ValueError as err:  # e.g. an integer past Python's int-string conversion limit
+        raise ScenarioError(f"{path}: not a readable TOML value ({err})") from None
     try:
         return scenario_from_mapping(doc, name=path.stem)
     except ScenarioError as err:

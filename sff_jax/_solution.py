@@ -6,7 +6,7 @@ import jax.numpy as jnp
 from ._custom_types import Array, Float
 from ._models import MODELS
 from ._params import ScenarioParams
-from ._relative_orbit import initial_state, target_state
+from ._relative_orbit import initial_state, separation_error_pct, target_state
 from ._simulate import simulate
 from ._status import Status
 
@@ -32,7 +32,8 @@ class Solution(eqx.Module):
     predicted_terminal_error: Float[Array, "6"]
     """X(t_f) − X*(t_f) on the method's own model."""
     rho_error_pct: Array
-    """(ρ_achieved − ρ_desired)/ρ_desired·100, ρ = |(x, y, z)(t_f)| on the truth plant."""
+    """(ρ_achieved − ρ_desired)/ρ_desired·100, ρ = |(x, y, z)(t_f)| on the truth plant; NaN
+    when ρ_desired = 0 (a rendezvous target, where a percentage is undefined)."""
     effort: Array
     """∫|U|² dt (km²/s³)."""
     delta_v: Array
@@ -48,10 +49,9 @@ class Solution(eqx.Module):
 
 
 def rho_error_pct(final: Float[Array, "6"], target: Float[Array, "6"]) -> Array:
-    """%ρ_e of SPEC §4: ρ the separation |(x, y, z)|."""
-    rho = jnp.linalg.norm(final[0::2])
-    rho_d = jnp.linalg.norm(target[0::2])
-    return (rho - rho_d) / rho_d * 100.0
+    """%ρ_e of SPEC §4: ρ the separation |(x, y, z)|; NaN for a target with ρ_d = 0
+    (`separation_error_pct`)."""
+    return separation_error_pct(final[0::2], target[0::2])
 
 
 def control_metrics(controls: Float[Array, "N 3"], dt) -> tuple[Array, Array]:

@@ -18,6 +18,7 @@ import jax.numpy as jnp
 
 from . import _small_linalg as small_linalg
 from ._custom_types import Array, Float
+from ._relative_orbit import separation_error_pct
 from ._status import Status
 
 COND_LIMIT = 1e14
@@ -26,7 +27,8 @@ COND_LIMIT = 1e14
 
 class IterationOptions(eqx.Module):
     """Stopping rules (all must hold): |position part of dY| ≤ `pos_tol_km`, |velocity part|
-    ≤ `vel_tol_km_s`, |%ρ_e| ≤ `rho_tol_pct`, and the last update changed the controls by
+    ≤ `vel_tol_km_s`, |%ρ_e| ≤ `rho_tol_pct` (dropped for a target with ρ_d = 0, where %ρ_e is
+    undefined), and the last update changed the controls by
     ≤ `du_tol` relative (max-norm), so the returned history is the converged one."""
 
     max_iter: int = eqx.field(static=True, default=30)
@@ -82,7 +84,9 @@ def iterate(U0: Float[Array, "N m ..."], evaluate: Callable, update: Callable,
         return jnp.linalg.norm(v, axis=0)
 
     def rho_pct(Y):
-        return (norm(Y[0::2]) - norm(target[0::2])) / norm(target[0::2]) * 100.0
+        return separation_error_pct(Y[0::2], target[0::2])
+
+    rendezvous = norm(target[0::2]) == 0  # %ρ_e undefined: the position tolerance decides
 
     def record(hist, i, dY, Y, U):
         new = {"dY_pos_km": norm(dY[0::2]), "dY_vel_km_s": norm(dY[1::2]),
@@ -96,7 +100,7 @@ def iterate(U0: Float[Array, "N m ..."], evaluate: Callable, update: Callable,
     def converged(dY, Y, du):
         return ((norm(dY[0::2]) <= options.pos_tol_km)
                 & (norm(dY[1::2]) <= options.vel_tol_km_s)
-                & (jnp.abs(rho_pct(Y)) <= options.rho_tol_pct)
+                & (rendezvous | (jnp.abs(rho_pct(Y)) <= options.rho_tol_pct))
                 & (du <= options.du_tol))
 
     def running(carry):
