@@ -2,19 +2,24 @@
 chunk with one compiled, vmapped call per chunk, written to disk as it goes.
 
 Output (a directory): `metadata.json` (versions, device, dtype, command line, seed, axes,
-base scenario, chunk size) and one Parquet file per chunk, `chunk-00000.parquet`, …, each
-written to a temporary name and renamed, so a killed sweep loses at most the chunk in flight
-and `resume=True` solves only the missing chunks. Parquet because it is columnar, typed and
-compressed, keeps float64 exactly, and pandas (`pd.read_parquet(DIR)`), polars
-(`pl.read_parquet(f"{DIR}/*.parquet")`) and pyarrow read the directory directly; `read_sweep`
-returns it as one pandas DataFrame sorted by scenario index.
+base scenario, chunk size, and the sweep's identity) and one Parquet file per chunk,
+`chunk-00000.parquet`, …, each written to a temporary name and renamed, so a killed sweep
+loses at most the chunk in flight and `resume=True` solves only the missing chunks. Parquet
+because it is columnar, typed and compressed, keeps float64 exactly, and pandas
+(`pd.read_parquet(DIR)`), polars (`pl.read_parquet(f"{DIR}/*.parquet")`) and pyarrow read the
+directory directly; `read_sweep` returns it as one pandas DataFrame sorted by scenario index.
 
 Chunks have a fixed size: the last one is padded with copies of its last scenario (the padded
 rows are dropped), so every chunk runs the same compiled function. With several devices each
 chunk is laid out over a 1-D mesh of all of them (`NamedSharding`, batch axis split) and the
-chunk size is rounded up to a multiple of the device count.
+chunk size is rounded up to a multiple of the device count. A chunk is never larger than the
+sweep (a `--chunk` beyond the row count is cut to it, rounded up to the device count).
+
+The output directory's rules (identity checked on resume, no reuse of another sweep's files, one
+writer, damaged chunks recomputed) are `sff_jax._sweep_dir`'s.
 """
 
+import contextlib
 import dataclasses
 import hashlib
 import itertools
@@ -30,16 +35,23 @@ import jax.numpy as jnp
 import numpy as np
 
 from ._environment import environment
+from ._resources import HOST_BYTES_PER_ROW, ResourceError, check_fits, solve_bytes
 from ._scenario import PlantOverride, Scenario, ScenarioError
 from ._solution import Solution
 from ._solve import METHODS, default_model
 from ._static_programming import IterationOptions
 from ._status import Status
-
-
-class SweepError(ValueError):
-    """A bad sweep specification (axis, distribution, output directory): raised before any
-    compute."""
+from ._sweep_dir import (
+    METADATA,
+    DirectoryLock,
+    SweepError,
+    check_chunk,
+    chunk_files,
+    chunk_path,
+    prepare_directory,
+    sweep_identity,
+    warn,
+)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -85,6 +97,7 @@ def parse_axis(name: str, spec: str, samples: int | None, rng: np.random.Generat
         start, stop, count = float(m[1]), float(m[2]), int(m[3])
         if count < 1:
             raise SweepError(f"{flag} {spec}: COUNT must be >= 1")
+        _check_rows(count, f"{flag} {spec}")
         if count == 1 and start != stop:
             raise SweepError(f"{flag} {spec}: one point needs START = STOP")
         return np.linspace(start, stop, count)
@@ -105,6 +118,24 @@ def parse_axis(name: str, spec: str, samples: int | None, rng: np.random.Generat
                      "uniform(lo,hi) or normal(mean,std)")
 
 
+def _check_rows(n_rows: int, what: str) -> None:
+    try:
+        check_fits(f"{what}: {n_rows} rows", n_rows * HOST_BYTES_PER_ROW,
+                   "fewer rows; a sweep keeps every row on the host", plural=True)
+    except ResourceError as err:
+        raise SweepError(str(err)) from None
+
+
+def check_sweep_size(n_rows: int, chunk: int, method: str, n_steps: int) -> None:
+    """Refuse a sweep whose rows (host) and chunk (one compiled call) cannot fit in memory."""
+    try:
+        check_fits(f"a sweep of {n_rows} rows with --chunk {chunk} at N = {n_steps}",
+                   n_rows * HOST_BYTES_PER_ROW + solve_bytes(method, n_steps, chunk),
+                   "use a smaller --chunk, fewer rows or fewer steps")
+    except ResourceError as err:
+        raise SweepError(str(err)) from None
+
+
 def sweep_table(axes: dict[str, str], *, j2: str | None = None, samples: int | None = None,
                 seed: int = 0) -> dict[str, np.ndarray]:
     """The sweep's input columns (one row per scenario). Grids combine as a full product; with
@@ -115,11 +146,18 @@ def sweep_table(axes: dict[str, str], *, j2: str | None = None, samples: int | N
         raise SweepError(f"unknown axis {sorted(unknown)[0]!r}: axes are {', '.join(AXES)}")
     if samples is not None and samples < 1:
         raise SweepError(f"--samples {samples}: must be >= 1")
+    if samples is not None:
+        _check_rows(samples, f"--samples {samples}")
     if j2 is not None and j2 not in J2_CHOICES:
         raise SweepError(f"--j2 {j2}: choose one of {', '.join(J2_CHOICES)}")
+    if isinstance(seed, bool) or not isinstance(seed, int | np.integer) or seed < 0:
+        raise SweepError(f"--seed {seed}: must be an integer >= 0")
     rng = np.random.default_rng(seed)
     values = {name: parse_axis(name, axes[name], samples, rng) for name in AXES if name in axes}
     names = list(values)
+    j2_factor = 2 if j2 == "both" else 1
+    _check_rows((samples if samples is not None else math.prod(v.size for v in values.values()))
+                * j2_factor, "the sweep table (the product of the grid axes)")
     if samples is not None:
         rows = [{n: float(values[n][k if values[n].size > 1 else 0]) for n in names}
                 for k in range(samples)]
@@ -215,6 +253,12 @@ def _over_devices(batched):
     return jax.shard_map(batched, mesh=_mesh(), in_specs=spec, out_specs=spec, check_vma=False)
 
 
+RESULT_COLUMNS = ("status", "converged", "iterations", "terminal_error_km",
+                  "terminal_velocity_error_km_s", "predicted_terminal_error_km", "rho_error_pct",
+                  "effort", "delta_v_km_s")
+"""The result columns every sweep row has (methods add their extras)."""
+
+
 def solution_columns(sol: Solution) -> dict[str, np.ndarray]:
     """The per-scenario result columns of a batched `Solution`."""
     err = np.asarray(sol.terminal_error)
@@ -250,10 +294,6 @@ def _device_layout(tree):
         return tree
     sharding = jax.sharding.NamedSharding(_mesh(), jax.sharding.PartitionSpec("batch"))
     return jax.device_put(tree, sharding)
-
-
-def chunk_path(out_dir: str, index: int) -> str:
-    return os.path.join(out_dir, f"chunk-{index:05d}.parquet")
 
 
 def _write_parquet(path: str, columns: dict[str, np.ndarray]) -> None:
@@ -305,6 +345,25 @@ class Progress:
             self.stream.flush()
 
 
+def _options_record(options: dict) -> dict:
+    return {k: (v if isinstance(v, str | int | float) else repr(v)) for k, v in options.items()}
+
+
+def _chunk_rows(i: int, chunk: int, n_rows: int) -> slice:
+    return slice(i * chunk, min((i + 1) * chunk, n_rows))
+
+
+def _undo_start(out_dir: str, created: bool) -> None:
+    """Remove what a sweep that failed before writing any chunk wrote (its metadata, and the
+    directory if it created it), so that it does not block the corrected rerun."""
+    for name in (METADATA, METADATA + ".tmp"):
+        with contextlib.suppress(FileNotFoundError):
+            os.remove(os.path.join(out_dir, name))
+    if created:
+        with contextlib.suppress(OSError):
+            os.rmdir(out_dir)  # only if nothing else is in it
+
+
 def run_sweep(base: Scenario, table: dict[str, np.ndarray], out_dir: str, *, method: str,
               chunk: int = 256, resume: bool = False, metadata: dict | None = None,
               progress: bool = True, **solver_options) -> dict:
@@ -313,72 +372,120 @@ def run_sweep(base: Scenario, table: dict[str, np.ndarray], out_dir: str, *, met
     Returns the metadata record (also written as `metadata.json`). Each process of a
     multi-host run (`jax.distributed.initialize`) solves the chunks i with
     i mod process_count = process_index and writes its own chunk files.
+
+    Everything is checked before any compute: every row's scenario, the solver options, the
+    memory a chunk needs (`sff_jax._resources`), and the directory (`sff_jax._sweep_dir`: a
+    new sweep never reuses files of another, a resume only continues the same sweep, one
+    writer per process index, damaged chunks recomputed). A sweep that fails before writing
+    any chunk removes the directory it created.
     """
-    if chunk < 1:
-        raise SweepError(f"--chunk {chunk}: must be >= 1")
+    if isinstance(chunk, bool) or not isinstance(chunk, int | np.integer) or chunk < 1:
+        raise SweepError(f"--chunk {chunk}: must be an integer >= 1")
     n_dev = len(jax.devices())
-    chunk = -(-chunk // n_dev) * n_dev
+    n_rows = table["scenario"].size
+    # No chunk larger than the sweep (it would only solve padding), a multiple of the devices.
+    chunk = -(-min(int(chunk), max(n_rows, 1)) // n_dev) * n_dev
+    check_sweep_size(n_rows, chunk, method, base.n_steps)
     scenarios = table_scenarios(base, table)  # validates every row before any compute
     solver, options = batch_solver(method, base, **solver_options)
-    n_rows = table["scenario"].size
     n_chunks = -(-n_rows // chunk)
     digest = table_digest(table)
-    meta_path = os.path.join(out_dir, "metadata.json")
-    options_record = {k: (v if isinstance(v, str | int | float) else repr(v))
-                      for k, v in options.items()}
-    if os.path.exists(meta_path):
-        if not resume:
-            raise SweepError(f"--out {out_dir} already holds a sweep: pass --resume to continue "
-                             "it, or choose another directory")
-        with open(meta_path) as f:
-            old = json.load(f)
-        if old.get("table_digest") != digest or old.get("chunk") != chunk \
-                or old.get("method") != method or old.get("options") != options_record:
-            raise SweepError(f"--resume: {out_dir} holds a different sweep (other axes, "
-                             "method, solver options or chunk size)")
-    os.makedirs(out_dir, exist_ok=True)
-    record = {
-        **(metadata or {}), "method": method,
-        "options": options_record,
-        "base_scenario": base.summary(), "rows": n_rows, "chunk": chunk, "chunks": n_chunks,
-        "table_digest": digest, "columns": list(table),
-        **environment(), "process_index": jax.process_index(), "process_count": jax.process_count(),
-    }
-    if jax.process_index() == 0:
-        with open(meta_path + ".tmp", "w") as f:
-            json.dump(record, f, indent=2)
-        os.replace(meta_path + ".tmp", meta_path)
-    mine = [i for i in range(n_chunks) if i % jax.process_count() == jax.process_index()]
-    todo = [i for i in mine if not os.path.exists(chunk_path(out_dir, i))]
-    bar = Progress(n_rows, enabled=progress)
-    done = sum(min(chunk, n_rows - i * chunk) for i in range(n_chunks) if i not in todo)
-    bar.update(done)
-    for i in todo:
-        rows = slice(i * chunk, min((i + 1) * chunk, n_rows))
-        params = _device_layout(_pad(stack_params(scenarios[rows]), chunk))
-        sol = jax.block_until_ready(solver(params))
-        n = rows.stop - rows.start  # the padded rows are dropped
-        columns = ({k: v[rows] for k, v in table.items()}
-                   | {k: v[:n] for k, v in solution_columns(sol).items()})
-        _write_parquet(chunk_path(out_dir, i), columns)
-        done += n
+    options_record = _options_record(options)
+    inputs = {k: (metadata or {}).get(k) for k in ("axes", "seed", "samples", "j2")}
+    identity = sweep_identity(base, method, options_record, digest, chunk, inputs)
+    created = prepare_directory(out_dir, identity, resume=resume)
+    meta_path = os.path.join(out_dir, METADATA)
+    fresh = not os.path.exists(meta_path)
+    try:
+        lock = DirectoryLock(out_dir, jax.process_index()).acquire()
+    except SweepError:
+        if created:
+            _undo_start(out_dir, created)
+        raise
+    written = 0
+    try:
+        record = {
+            **(metadata or {}), "method": method, "options": options_record,
+            "base_scenario": base.summary(), "rows": n_rows, "chunk": chunk,
+            "chunks": n_chunks, "table_digest": digest, "columns": list(table),
+            "identity": identity, **environment(), "process_index": jax.process_index(),
+            "process_count": jax.process_count(),
+        }
+        if jax.process_index() == 0:
+            with open(meta_path + ".tmp", "w", encoding="utf-8") as f:
+                json.dump(record, f, indent=2)
+            os.replace(meta_path + ".tmp", meta_path)
+        present = chunk_files(out_dir)
+        foreign = sorted(i for i in present if i >= n_chunks)
+        if foreign:
+            raise SweepError(f"--resume: {present[foreign[0]]} is not a chunk of this sweep "
+                             f"(it has {n_chunks} chunks); remove it")
+        mine = [i for i in range(n_chunks) if i % jax.process_count() == jax.process_index()]
+        todo = []
+        for i in mine:
+            path = chunk_path(out_dir, i)
+            with contextlib.suppress(FileNotFoundError):
+                os.remove(path + ".tmp")  # a write cut short by a kill
+            if i not in present:
+                todo.append(i)
+                continue
+            rows = _chunk_rows(i, chunk, n_rows)
+            problem = check_chunk(path, {k: v[rows] for k, v in table.items()},
+                                  RESULT_COLUMNS)
+            if problem is not None:
+                warn(f"{path} is damaged ({problem}): recomputing it")
+                os.remove(path)
+                todo.append(i)
+        bar = Progress(sum(_chunk_rows(i, chunk, n_rows).stop - i * chunk for i in mine),
+                       enabled=progress)
+        done = sum(_chunk_rows(i, chunk, n_rows).stop - i * chunk for i in mine
+                   if i not in todo)
         bar.update(done)
-    bar.close()
+        for i in todo:
+            rows = _chunk_rows(i, chunk, n_rows)
+            params = _device_layout(_pad(stack_params(scenarios[rows]), chunk))
+            sol = jax.block_until_ready(solver(params))
+            n = rows.stop - rows.start  # the padded rows are dropped
+            columns = ({k: v[rows] for k, v in table.items()}
+                       | {k: v[:n] for k, v in solution_columns(sol).items()})
+            _write_parquet(chunk_path(out_dir, i), columns)
+            written += 1
+            done += n
+            bar.update(done)
+        bar.close()
+    except BaseException:
+        if fresh and written == 0 and not chunk_files(out_dir):
+            lock.release()
+            _undo_start(out_dir, created)
+        raise
+    finally:
+        lock.release()
     return record
 
 
 def read_sweep(out_dir: str):
-    """All chunk files of a sweep as one pandas DataFrame, sorted by scenario index."""
-    import glob
-
+    """All chunk files of a sweep as one pandas DataFrame, sorted by scenario index. A chunk
+    that cannot be read is a `SweepError` naming the file."""
+    import pyarrow as pa
     import pyarrow.parquet as pq
 
-    files = sorted(glob.glob(os.path.join(out_dir, "chunk-*.parquet")))
+    if not os.path.isdir(out_dir):
+        raise SweepError(f"{out_dir}: no such directory")
+    files = [path for _, path in sorted(chunk_files(out_dir).items())]
     if not files:
         raise SweepError(f"{out_dir}: no sweep results (chunk-*.parquet)")
-    import pyarrow as pa
-
-    df = pa.concat_tables([pq.read_table(f) for f in files]).to_pandas()
+    tables = []
+    for path in files:
+        try:
+            tables.append(pq.read_table(path))
+        except Exception as err:  # pyarrow raises several types for a damaged file
+            raise SweepError(f"{path} is damaged ({type(err).__name__}); rerun the sweep with "
+                             "--resume to recompute it") from None
+    try:
+        df = pa.concat_tables(tables).to_pandas()
+    except pa.ArrowInvalid as err:
+        raise SweepError(f"{out_dir}: the chunk files do not share one schema ({err})") \
+            from None
     return df.sort_values("scenario").reset_index(drop=True)
 
 
@@ -388,18 +495,24 @@ QUANTILES = (0.05, 0.5, 0.95)
 def summary(df, tolerance_km: float | None = None) -> dict:
     """Success rate and 5/50/95 % quantiles of %ρ_e, effort, Δv and terminal error. With
     `tolerance_km`, success also needs the truth terminal position error ≤ that (for the
-    closed-loop controllers, which always "converge"); `within_tolerance` counts those."""
-    conv = df["converged"].to_numpy()
+    closed-loop controllers, which always "converge"); `within_tolerance` counts those.
+
+    The quantiles are over the converged rows only (a diverged row's numbers describe no
+    transfer): `left_out` counts the rows they exclude, and each quantity's `count` the finite
+    values they are taken over (%ρ_e is NaN for a rendezvous target)."""
+    conv = df["converged"].to_numpy().astype(bool)
     ok = conv
-    out = {"scenarios": int(len(df)), "converged": int(conv.sum())}
+    out = {"scenarios": int(len(df)), "converged": int(conv.sum()),
+           "left_out": int((~conv).sum())}
     if tolerance_km is not None:
         ok = conv & (df["terminal_error_km"].to_numpy() <= tolerance_km)
         out["tolerance_km"] = float(tolerance_km)
         out["within_tolerance"] = int(ok.sum())
     out["success_rate"] = float(ok.mean()) if len(df) else float("nan")
     for col in ("rho_error_pct", "effort", "delta_v_km_s", "terminal_error_km"):
-        values = df[col].to_numpy()
+        values = df[col].to_numpy()[conv]
         values = values[np.isfinite(values)]
         out[col] = {f"q{int(q * 100):02d}": (float(np.quantile(values, q)) if values.size
                                              else float("nan")) for q in QUANTILES}
+        out[col]["count"] = int(values.size)
     return out

@@ -168,6 +168,6 @@ def test_resume_refuses_other_solver_options(tmp_path):
     base = sj.get_scenario("lqrnn-physical").replace(tf_s=20.0)
     table = sweep_table({"plant_e": "0.03"})
     sj.run_sweep(base, table, str(tmp_path), method="sdre", progress=False)
-    with pytest.raises(SweepError, match="solver options"):
+    with pytest.raises(SweepError, match="different sweep.*design"):
         sj.run_sweep(base, table, str(tmp_path), method="sdre", resume=True, progress=False,
                      design="plant")
