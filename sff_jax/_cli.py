@@ -1,18 +1,35 @@
 """Command-line interface: `sff-jax` / `python -m sff_jax` (SPEC §9).
 
-Bad input prints one line, `sff-jax: error: ...`, to stderr and exits with status 2; `--json`
-prints exactly one JSON document on stdout.
+Exit statuses (`EXIT_*`): 0 when every solve of the command converged; 3 when any ended
+`max_iterations`, `diverged` or `failed` (the output is still printed); 2 for bad input, which
+is refused before any compute with one line, `sff-jax: error: ...`, naming the key or flag and
+the rule. `--json` prints exactly one JSON document (RFC 8259) on stdout: NaN and ±infinity,
+which JSON cannot hold, are written as `null`.
 """
 
 import argparse
 import json
+import math
+import os
 import sys
 
 from ._compile_cache import enable_compilation_cache
 from ._models import MODELS
 from ._presets import DEFAULT_SCENARIO, PRESETS, get_scenario
+from ._resources import ResourceError, check_solve_fits
 from ._scenario import Scenario, ScenarioError
 from ._scenario_file import load_scenario
+
+EXIT_OK = 0
+"""Every solve converged (or the command solves nothing)."""
+EXIT_BAD_INPUT = 2
+"""Bad input, refused before any compute."""
+EXIT_NOT_CONVERGED = 3
+"""At least one solve ended `max_iterations`, `diverged` or `failed`."""
+
+EXIT_STATUSES = (f"exit status: {EXIT_OK} every solve converged; {EXIT_NOT_CONVERGED} a solve "
+                 f"did not converge (max_iterations, diverged, failed); {EXIT_BAD_INPUT} bad "
+                 "input. --json writes NaN and infinity as null.")
 
 STATE_LABELS = ("x [km]", "xdot [km/s]", "y [km]", "ydot [km/s]", "z [km]", "zdot [km/s]")
 
@@ -24,6 +41,51 @@ class UsageError(Exception):
 class _Parser(argparse.ArgumentParser):
     def error(self, message):  # one line, no usage block, exit 2
         raise UsageError(message)
+
+
+def _finite(value):
+    """`value` with every non-finite float replaced by None (JSON `null`)."""
+    if isinstance(value, float):
+        return value if math.isfinite(value) else None
+    if isinstance(value, dict):
+        return {k: _finite(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [_finite(v) for v in value]
+    return value
+
+
+def _print_json(record) -> None:
+    """One RFC 8259 JSON document on stdout (NaN and ±inf as null)."""
+    print(json.dumps(_finite(record), indent=2, allow_nan=False))
+
+
+def _status_exit(statuses) -> int:
+    """`EXIT_OK` when every status label is "converged", else `EXIT_NOT_CONVERGED`."""
+    return EXIT_OK if all(s == "converged" for s in statuses) else EXIT_NOT_CONVERGED
+
+
+def _int_at_least(minimum: int):
+    """An argparse type: an integer ≥ `minimum` (the flag is named in the error)."""
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
+        if value < minimum:
+            raise argparse.ArgumentTypeError(f"{value}: must be >= {minimum}")
+        return value
+    parse.__name__ = f"integer >= {minimum}"
+    return parse
+
+
+def _positive_float(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+    if not (math.isfinite(value) and value > 0):
+        raise argparse.ArgumentTypeError(f"{text}: must be a finite number > 0")
+    return value
 
 
 def _add_scenario_args(parser: argparse.ArgumentParser) -> None:
@@ -42,8 +104,8 @@ def _add_solver_args(parser: argparse.ArgumentParser,
                         f"(default: {model_default})")
     parser.add_argument("--scheme", choices=("euler", "rk4"), default=None,
                         help="MPSP discrete map (default rk4; euler is the thesis')")
-    parser.add_argument("--max-iter", type=int, default=None,
-                        help="MPSP/G-MPSP iteration limit")
+    parser.add_argument("--max-iter", type=_int_at_least(1), default=None,
+                        help="MPSP/G-MPSP iteration limit (>= 1)")
     parser.add_argument("--guess", choices=("lqr", "zero"), default=None,
                         help="MPSP/G-MPSP initial control history (default lqr)")
 
@@ -63,19 +125,38 @@ def _add_controller_args(parser: argparse.ArgumentParser) -> None:
 
 
 def _scenario_from_args(args) -> Scenario:
-    if args.scenario_file:
+    if args.scenario_file is not None:
+        if not args.scenario_file.strip():
+            raise UsageError("--scenario-file is empty (an unset shell variable?): give a "
+                             "TOML file")
         return load_scenario(args.scenario_file)
+    if args.scenario is not None and not args.scenario.strip():
+        raise UsageError("--scenario is empty (an unset shell variable?): give a preset name "
+                         "(see `sff-jax scenarios`)")
     try:
         return get_scenario(args.scenario or DEFAULT_SCENARIO)
     except KeyError as err:
         raise UsageError(err.args[0]) from None
 
 
+def _check_output_file(flag: str, path: str) -> None:
+    """Refuse, before any compute, an output file path that cannot be written."""
+    if not path.strip():
+        raise UsageError(f"{flag} is empty: give a file name")
+    if os.path.isdir(path):
+        raise UsageError(f"{flag} {path}: is a directory")
+    parent = os.path.dirname(os.path.abspath(path))
+    if not os.path.isdir(parent):
+        raise UsageError(f"{flag} {path}: the directory {parent} does not exist")
+    if not os.access(parent, os.W_OK) or (os.path.exists(path) and not os.access(path, os.W_OK)):
+        raise UsageError(f"{flag} {path}: not writable")
+
+
 def _cmd_scenarios(args) -> int:
     records = [s.summary() for s in PRESETS.values()]
     if args.json:
-        print(json.dumps({"scenarios": records}, indent=2))
-        return 0
+        _print_json({"scenarios": records})
+        return EXIT_OK
     header = f"{'name':<18} {'chief a [km], e, i [deg]':<26} {'deputy rho [km]':<16} {'t_f [s]':>8}"
     print(header)
     print("-" * len(header))
@@ -92,7 +173,7 @@ def _cmd_simulate(args) -> int:
     import numpy as np
 
     from ._relative_orbit import initial_state, target_state
-    from ._simulate import propagate
+    from ._simulate import drift_step_budget, propagate
 
     scenario = _scenario_from_args(args)
     model = MODELS[args.model]
@@ -101,20 +182,28 @@ def _cmd_simulate(args) -> int:
     # design model the controllers use.
     dynamics = params.plant if model.name == "truth" else params.dynamics
     x0 = initial_state(params)
-    final = propagate(model, dynamics, x0, jnp.reshape(params.tf, (1,)))[-1]
+    chief = scenario.plant_chief if model.name == "truth" else scenario.chief
+    budget = drift_step_budget(scenario.tf_s, chief.a_km, chief.e, scenario.mu_km3_s2)
+    final = propagate(model, dynamics, x0, jnp.reshape(params.tf, (1,)), max_steps=budget,
+                      throw=False)[-1]
     final = np.asarray(final)
     target = np.asarray(target_state(params))
+    if not np.all(np.isfinite(final)):
+        print(f"sff-jax: the free drift did not reach t_f = {scenario.tf_s:g} s on model "
+              f"{model.name!r}: the integration failed (step budget {budget} exhausted, or the "
+              "state diverged)", file=sys.stderr)
+        return EXIT_NOT_CONVERGED
     deviation = final - target
     position_error = float(np.linalg.norm(deviation[0::2]))
     velocity_error = float(np.linalg.norm(deviation[1::2]))
     if args.json:
-        print(json.dumps({
+        _print_json({
             "model": model.name, "scenario": scenario.name, "tf_s": scenario.tf_s,
             "initial_state": np.asarray(x0).tolist(), "final_state": final.tolist(),
             "target_state": target.tolist(), "deviation": deviation.tolist(),
             "position_deviation_km": position_error, "velocity_deviation_km_s": velocity_error,
-        }, indent=2))
-        return 0
+        })
+        return EXIT_OK
     print(f"free drift of scenario {scenario.name!r} on model {model.name!r} "
           f"({model.description}), t_f = {scenario.tf_s:g} s")
     print(f"{'state':<12} {'X(0)':>15} {'X(t_f)':>15} {'X*(t_f)':>15} {'deviation':>15}")
@@ -156,11 +245,11 @@ def _cmd_solve(args) -> int:
             if key not in spec.options:
                 raise UsageError(f"{flag} applies to {applies}, not {args.method}")
             options[key] = value
-    if args.max_iter is not None:
-        if "options" not in spec.options:
-            raise UsageError(f"--max-iter applies to mpsp and gmpsp, not {args.method}")
-        if args.max_iter < 1:
-            raise UsageError(f"--max-iter {args.max_iter}: must be >= 1")
+    if args.max_iter is not None and "options" not in spec.options:
+        raise UsageError(f"--max-iter applies to mpsp and gmpsp, not {args.method}")
+    if args.controls_out is not None:
+        _check_output_file("--controls-out", args.controls_out)
+    check_solve_fits(args.method, scenario.n_steps)
     if args.method == "ipopt":
         try:
             import casadi  # noqa: F401
@@ -201,9 +290,10 @@ def _cmd_solve(args) -> int:
     rows = history_rows(sol)
     if rows:
         record["history"] = rows
+    code = _status_exit([status.label])
     if args.json:
-        print(json.dumps(record, indent=2))
-        return 0
+        _print_json(record)
+        return code
     print(f"{args.method} ({spec.description}) on scenario {scenario.name!r}, model "
           f"{model!r}: {status.label} after {record['iterations']} iteration(s)")
     if status != Status.CONVERGED:
@@ -212,8 +302,10 @@ def _cmd_solve(args) -> int:
     for label, a, b in zip(STATE_LABELS, record["terminal_error"],
                            record["predicted_terminal_error"], strict=True):
         print(f"{label:<12} {a:>15.6e} {b:>15.6e}")
+    rho_text = (f"{record['rho_error_pct']:.3e} %" if math.isfinite(record["rho_error_pct"])
+                else "undefined (target separation 0)")
     print(f"|terminal position error| = {record['terminal_position_error_km']:.3e} km, "
-          f"%rho_e = {record['rho_error_pct']:.3e} %")
+          f"%rho_e = {rho_text}")
     print(f"effort = {record['effort']:.6e} km^2/s^3, delta-v = {record['delta_v']:.6e} km/s")
     for key, value in record["info"].items():
         print(f"{key} = {value:.6g}")
@@ -223,7 +315,7 @@ def _cmd_solve(args) -> int:
               f"effort = {row['effort']:.10e}")
     compile_note = "" if record["compile_s"] is None else f" (compile {timed.compile_s:.2f} s)"
     print(f"solve {timed.wall_s:.3f} s{compile_note}")
-    return 0
+    return code
 
 
 def _cmd_compare(args) -> int:
@@ -234,10 +326,14 @@ def _cmd_compare(args) -> int:
 
     scenario = _scenario_from_args(args)
     methods = [m.strip() for m in args.methods.split(",") if m.strip()]
+    if not methods:
+        raise UsageError(f"--methods {args.methods!r}: give at least one method (choose from "
+                         f"{', '.join(METHODS)})")
     for m in methods:
         if m not in METHODS:
             raise UsageError(f"--methods: unknown method {m!r} (choose from "
                              f"{', '.join(METHODS)})")
+        check_solve_fits(m, scenario.n_steps)
     if "ipopt" in methods:
         try:
             import casadi  # noqa: F401
@@ -258,11 +354,13 @@ def _cmd_compare(args) -> int:
             "compile_s": None if timed.compile_s != timed.compile_s else timed.compile_s,
         })
     ref = rows[0]["effort"]
-    for row in rows:
-        row["effort_rel_to_first"] = (row["effort"] - ref) / ref
+    for row in rows:  # undefined (NaN, JSON null) when the first method's effort is 0
+        row["effort_rel_to_first"] = ((row["effort"] - ref) / ref if ref != 0 and
+                                      math.isfinite(ref) else float("nan"))
+    code = _status_exit(r["status"] for r in rows)
     if args.json:
-        print(json.dumps({"scenario": scenario.name, "results": rows}, indent=2))
-        return 0
+        _print_json({"scenario": scenario.name, "results": rows})
+        return code
     print(f"scenario {scenario.name!r}: every terminal error re-simulated on the truth plant")
     print(f"{'method':<7} {'model':<7} {'status':<10} {'it':>3} {'effort [km2/s3]':>17} "
           f"{'rel. to first':>13} {'dv [km/s]':>10} {'|dr_f| [km]':>11} {'solve [s]':>9}")
@@ -270,7 +368,7 @@ def _cmd_compare(args) -> int:
         print(f"{r['method']:<7} {r['model']:<7} {r['status']:<10} {r['iterations']:>3} "
               f"{r['effort']:>17.10e} {r['effort_rel_to_first']:>13.2e} {r['delta_v']:>10.6f} "
               f"{r['terminal_position_error_km']:>11.3e} {r['wall_s']:>9.3f}")
-    return 0
+    return code
 
 
 def _cmd_sweep(args) -> int:
@@ -279,8 +377,11 @@ def _cmd_sweep(args) -> int:
     from ._sweep import AXES, SweepError, read_sweep, run_sweep, summary, sweep_table
 
     scenario = _scenario_from_args(args)
-    if args.success_km is not None and not args.success_km > 0:
-        raise UsageError(f"--success-km {args.success_km}: must be > 0")
+    if args.plot:  # before the sweep runs, not after it
+        try:
+            import matplotlib  # noqa: F401
+        except ImportError:
+            raise UsageError("--plot needs matplotlib: pip install 'sff_jax[plot]'") from None
     axes = {name: getattr(args, name) for name in AXES if getattr(args, name) is not None}
     try:
         table = sweep_table(axes, j2=args.j2, samples=args.samples, seed=args.seed)
@@ -305,14 +406,18 @@ def _cmd_sweep(args) -> int:
         from ._sweep_plot import plot_sweep
 
         figures = plot_sweep(df, args.out)
+    code = EXIT_OK if stats["converged"] == stats["scenarios"] else EXIT_NOT_CONVERGED
     if args.json:
-        print(json.dumps({"method": args.method, "out": args.out, "summary": stats,
-                          "figures": figures}, indent=2))
-        return 0
+        _print_json({"method": args.method, "out": args.out, "summary": stats,
+                     "figures": figures})
+        return code
     print(f"{args.method}: {stats['converged']}/{stats['scenarios']} converged", end="")
     if "tolerance_km" in stats:
         print(f", {stats['within_tolerance']} within {stats['tolerance_km']:g} km", end="")
     print(f" (success {100 * stats['success_rate']:.1f} %), results in {args.out}")
+    if stats["left_out"]:
+        print(f"quantiles over the {stats['converged']} converged scenarios "
+              f"({stats['left_out']} not converged left out)")
     print(f"{'quantity':<26} {'5 %':>12} {'median':>12} {'95 %':>12}")
     for key, label in (("rho_error_pct", "%rho_e"), ("effort", "effort [km2/s3]"),
                        ("delta_v_km_s", "delta-v [km/s]"),
@@ -321,7 +426,7 @@ def _cmd_sweep(args) -> int:
         print(f"{label:<26} {q['q05']:>12.4e} {q['q50']:>12.4e} {q['q95']:>12.4e}")
     for path in figures:
         print(f"figure: {path}")
-    return 0
+    return code
 
 
 def _int_list(flag: str, text: str) -> list[int]:
@@ -344,12 +449,18 @@ def _cmd_bench(args) -> int:
                              f"{', '.join(BENCH_METHODS)})")
     batches = _int_list("--batch", args.batch)
     ns = _int_list("--N", args.N)
-    if args.repeats < 1:
-        raise UsageError(f"--repeats {args.repeats}: must be >= 1")
+    for m in methods:
+        for n in ns:
+            for batch in {1, max(batches)}:
+                check_solve_fits(m.removesuffix("-euler"), n, None if batch == 1 else batch,
+                                 what=f"bench {m} at --N {n} and --batch {batch}")
     report = run_bench(methods, batches, ns, repeats=args.repeats, model=args.model,
                        progress=lambda msg: print(msg, file=sys.stderr, flush=True))
-    print(json.dumps(report, indent=2) if args.json else format_bench(report))
-    return 0
+    if args.json:
+        _print_json(report)
+    else:
+        print(format_bench(report))
+    return EXIT_OK
 
 
 def _cmd_grad(args) -> int:
@@ -363,20 +474,26 @@ def _cmd_grad(args) -> int:
     check_keys(keys)
     if args.mode == "unrolled" and args.method not in ("mpsp", "gmpsp"):
         raise UsageError("--mode unrolled applies to mpsp and gmpsp only")
-    if args.mode == "unrolled" and (args.iterations is None or args.iterations < 1):
+    if args.mode == "unrolled" and args.iterations is None:
         raise UsageError("--mode unrolled needs --iterations K (K >= 1)")
+    if args.iterations is not None and args.mode != "unrolled":
+        raise UsageError("--iterations applies to --mode unrolled only")
     if args.scheme and args.method != "mpsp":
         raise UsageError(f"--scheme does not apply to {args.method}")
-    if (args.guess or args.max_iter) and args.method not in ("mpsp", "gmpsp"):
+    if (args.guess or args.max_iter is not None) and args.method not in ("mpsp", "gmpsp"):
         raise UsageError(f"--guess and --max-iter do not apply to {args.method}")
+    # the gradient holds the forward solve's residuals too: twice a solve's memory
+    check_solve_fits(args.method, 2 * scenario.n_steps,
+                     what=f"the gradient of {args.method} with N = {scenario.n_steps} steps")
     model = args.model or ("j2" if scenario.j2 else "kepler")
     record = solve_gradient(scenario, args.method, args.of, keys, model=model,
                             scheme=args.scheme or "rk4", mode=args.mode,
                             iterations=args.iterations, max_iter=args.max_iter,
                             guess=args.guess or "lqr", check=args.check)
+    code = _status_exit([record["status"]])
     if args.json:
-        print(json.dumps(record, indent=2))
-        return 0
+        _print_json(record)
+        return code
     print(f"{args.method} on {scenario.name} ({model} model, {record['mode']}): {args.of} = "
           f"{record['value']:.10e}, status {record['status']}")
     header = f"{'key':<26} {'gradient':>17}"
@@ -392,13 +509,13 @@ def _cmd_grad(args) -> int:
     print(f"time: solve {record['solve_s'] * 1e3:.1f} ms, value+gradient "
           f"{record['gradient_s'] * 1e3:.1f} ms ({record['gradient_over_solve']:.2f}x), "
           f"compile {record['compile_s']:.1f} s")
-    return 0
+    return code
 
 
 def build_parser() -> argparse.ArgumentParser:
     """The `sff-jax` argument parser."""
     parser = _Parser(prog="sff-jax", description="Differentiable satellite formation-flying "
-                     "trajectory optimisation in JAX.")
+                     "trajectory optimisation in JAX.", epilog=EXIT_STATUSES)
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
     sub.required = True
 
@@ -407,7 +524,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", action="store_true", help="print one JSON document")
     p.set_defaults(func=_cmd_scenarios)
 
-    p = sub.add_parser("simulate", help="free drift of a scenario's initial state to t_f",
+    p = sub.add_parser("simulate", epilog=EXIT_STATUSES,
+                       help="free drift of a scenario's initial state to t_f",
                        description="Propagate the deputy's initial state with no control to "
                        "t_f and compare with the final relative orbit X*(t_f).")
     _add_scenario_args(p)
@@ -418,7 +536,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     from ._solve import METHODS
 
-    p = sub.add_parser("solve", help="solve a transfer with one method",
+    p = sub.add_parser("solve", epilog=EXIT_STATUSES,
+                       help="solve a transfer with one method",
                        description="Solve a reconfiguration with one method; every reported "
                        "terminal error is re-simulated on the truth plant.")
     p.add_argument("--method", required=True, choices=list(METHODS),
@@ -434,7 +553,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", action="store_true", help="print one JSON document")
     p.set_defaults(func=_cmd_solve)
 
-    p = sub.add_parser("compare", help="solve one scenario with several methods, side by side",
+    p = sub.add_parser("compare", epilog=EXIT_STATUSES,
+                       help="solve one scenario with several methods, side by side",
                        description="Solve a scenario with several methods (each on its most "
                        "accurate model) and print effort, delta-v, truth-plant terminal error "
                        "and time side by side.")
@@ -444,7 +564,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", action="store_true", help="print one JSON document")
     p.set_defaults(func=_cmd_compare)
 
-    p = sub.add_parser("sweep", help="solve a grid or Monte-Carlo batch of scenarios",
+    p = sub.add_parser("sweep", epilog=EXIT_STATUSES,
+                       help="solve a grid or Monte-Carlo batch of scenarios",
                        description="Solve many variants of a base scenario, one compiled vmapped "
                        "call per chunk, results written chunk by chunk (Parquet) to --out. An "
                        "axis is START:STOP:COUNT (inclusive grid; grids combine as a full "
@@ -468,11 +589,14 @@ def build_parser() -> argparse.ArgumentParser:
                    help="real plant's chief eccentricity (model uncertainty)")
     p.add_argument("--j2", choices=("on", "off", "both"), default=None,
                    help="J2 on, off or both (doubles the rows); sets the plant's J2 too")
-    p.add_argument("--samples", type=int, default=None, help="Monte-Carlo sample count")
-    p.add_argument("--seed", type=int, default=0, help="Monte-Carlo seed (default 0)")
-    p.add_argument("--chunk", type=int, default=256, help="scenarios per compiled call")
+    p.add_argument("--samples", type=_int_at_least(1), default=None,
+                   help="Monte-Carlo sample count (>= 1)")
+    p.add_argument("--seed", type=_int_at_least(0), default=0,
+                   help="Monte-Carlo seed (integer >= 0, default 0)")
+    p.add_argument("--chunk", type=_int_at_least(1), default=256,
+                   help="scenarios per compiled call (default 256; at most the row count)")
     p.add_argument("--resume", action="store_true", help="continue a killed sweep in --out")
-    p.add_argument("--success-km", dest="success_km", type=float, default=None,
+    p.add_argument("--success-km", dest="success_km", type=_positive_float, default=None,
                    help="success also needs truth terminal position error <= this [km]")
     p.add_argument("--csv", action="store_true", help="also write results.csv")
     p.add_argument("--plot", action="store_true", help="write figures into --out")
@@ -491,7 +615,8 @@ def build_parser() -> argparse.ArgumentParser:
                    "fsdre (default mpsp,gmpsp)")
     p.add_argument("--batch", default="1", help="comma-separated batch sizes (default 1)")
     p.add_argument("--N", default="2000", help="comma-separated step counts (default 2000)")
-    p.add_argument("--repeats", type=int, default=3, help="timed repeats (default 3)")
+    p.add_argument("--repeats", type=_int_at_least(1), default=3,
+                   help="timed repeats (default 3)")
     p.add_argument("--model", choices=list(MODELS), default="kepler",
                    help="model every method runs on (default kepler)")
     p.add_argument("--json", action="store_true", help="print one JSON document")
@@ -500,7 +625,8 @@ def build_parser() -> argparse.ArgumentParser:
     from ._grad_keys import GRAD_KEYS
     from ._grad_report import GRAD_SOLVE_METHODS, OUTPUTS
 
-    p = sub.add_parser("grad", help="gradient of a solve output w.r.t. scenario keys",
+    p = sub.add_parser("grad", epilog=EXIT_STATUSES,
+                       help="gradient of a solve output w.r.t. scenario keys",
                        description="Gradient of effort, delta-v or the truth-plant terminal "
                        "error of a solve with respect to scenario-file keys (per the key's own "
                        "unit), implicit at the converged optimum (MPSP/G-MPSP) or through the "
@@ -513,7 +639,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_solver_args(p, model_default="j2 with J2 on, else kepler")
     p.add_argument("--mode", choices=("implicit", "unrolled"), default="implicit",
                    help="implicit (KKT at the optimum, default) or unrolled (--iterations K)")
-    p.add_argument("--iterations", type=int, default=None,
+    p.add_argument("--iterations", type=_int_at_least(1), default=None,
                    help="updates to differentiate through with --mode unrolled")
     p.add_argument("--check", action="store_true",
                    help="also central finite differences and the relative error per key")
@@ -523,7 +649,8 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Run the CLI; returns the exit status (0 success, 2 bad input)."""
+    """Run the CLI; returns the exit status (`EXIT_OK` 0: every solve converged;
+    `EXIT_NOT_CONVERGED` 3: a solve did not; `EXIT_BAD_INPUT` 2: bad input)."""
     parser = build_parser()
     try:
         args = parser.parse_args(argv)
@@ -531,9 +658,9 @@ def main(argv: list[str] | None = None) -> int:
         if args.func is not _cmd_bench:  # bench times compiles: it runs with the cache off
             enable_compilation_cache()
         return args.func(args)
-    except (UsageError, ScenarioError) as err:
+    except (UsageError, ScenarioError, ResourceError) as err:
         print(f"sff-jax: error: {err}", file=sys.stderr)
-        return 2
+        return EXIT_BAD_INPUT
     except BrokenPipeError:  # e.g. `sff-jax scenarios | head`
         sys.stderr.close()
         return 0

@@ -7,6 +7,7 @@ values never recompile. All may be `jax.vmap`-ped over parameters and initial st
 Time t is measured from the scenario start (chief at ν = ν₀).
 """
 
+import math
 from collections.abc import Callable
 
 import diffrax
@@ -229,6 +230,18 @@ def _propagate(model, params, X0, ts, integrator):
     sol = integrator.solve(_controlled_field(model), x0, (params, jnp.zeros(3)), jnp.zeros(()),
                            ts[-1], diffrax.SaveAt(ts=ts))
     return jax.vmap(model.to_hill, in_axes=(0, None))(sol.ys, params)
+
+
+def drift_step_budget(span_s: float, a_km: float, e: float, mu_km3_s2: float) -> int:
+    """A step budget for one adaptive free-drift solve over `span_s` seconds about a chief of
+    semi-major axis `a_km` and eccentricity `e`: 65536 steps per chief orbit (Dopri8 at
+    rtol = atol = 1e-13 takes ~10² per orbit at moderate e; the budget is only a bound, the
+    loop stops at t_f), at least 65536, more for e near 1 where perigee passes need small
+    steps."""
+    period = 2.0 * math.pi * math.sqrt(a_km**3 / mu_km3_s2)
+    orbits = math.ceil(span_s / period) if math.isfinite(span_s / period) else 1
+    per_orbit = 65536 * max(1, math.ceil(1.0 / max(1.0 - e, 1e-6) ** 1.5 / 8))
+    return int(min(max(orbits, 1) * per_orbit, 2**31 - 1))
 
 
 def _integrator(rtol, atol, max_steps, throw, adjoint, fixed_steps=0) -> Integrator:

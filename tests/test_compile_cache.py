@@ -45,11 +45,12 @@ def test_solver_programs_are_stored_and_found(tmp_path):
     command = [sys.executable, "-m", "sff_jax", "solve", "--method", "mpsp", "--scheme",
                "euler", "--max-iter", "3", "--scenario", "thesis-mpsp-ecc", "--json"]
     first = subprocess.run(command, env=env, capture_output=True, text=True, timeout=600)
-    assert first.returncode == 0, first.stderr
+    # exit status 0 if it converged in 3 iterations, 3 (EXIT_NOT_CONVERGED) if not
+    assert first.returncode == (0 if json.loads(first.stdout)["converged"] else 3), first.stderr
     stored = sorted(p.name for p in (tmp_path / "xla").iterdir())
     assert any(name.startswith("jit_solve_mpsp-") for name in stored), stored
     second = subprocess.run(command, env=env, capture_output=True, text=True, timeout=600)
-    assert second.returncode == 0, second.stderr
+    assert second.returncode == first.returncode, second.stderr
     assert sorted(p.name for p in (tmp_path / "xla").iterdir()) == stored  # nothing new
     a, b = json.loads(first.stdout), json.loads(second.stdout)
     assert a["effort"] == b["effort"] and a["terminal_error"] == b["terminal_error"]

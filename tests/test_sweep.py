@@ -75,7 +75,7 @@ def test_monte_carlo_table_is_reproducible_from_its_seed():
     (["--e", "0:0.5:3", "--samples", "5"], "not a grid"),
     (["--rho-f", "normal(5,-1)", "--samples", "5"], "std > 0"),
     (["--e", "0.1:1.2:2"], "scenario 1 (e=1.2)"),
-    (["--chunk", "0"], "--chunk 0"),
+    (["--chunk", "0"], "--chunk: 0: must be >= 1"),
 ])
 def test_bad_sweep_specifications_fail_before_any_compute(tmp_path, capsys, argv, message):
     out = tmp_path / "bad"
