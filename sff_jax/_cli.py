@@ -64,8 +64,9 @@ def _status_exit(statuses) -> int:
     return EXIT_OK if all(s == "converged" for s in statuses) else EXIT_NOT_CONVERGED
 
 
-def _int_at_least(minimum: int):
-    """An argparse type: an integer ≥ `minimum` (the flag is named in the error)."""
+def _int_at_least(minimum: int, maximum: int | None = None):
+    """An argparse type: an integer ≥ `minimum` (and ≤ `maximum`); the flag is named in the
+    error."""
     def parse(text: str) -> int:
         try:
             value = int(text)
@@ -73,9 +74,16 @@ def _int_at_least(minimum: int):
             raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
         if value < minimum:
             raise argparse.ArgumentTypeError(f"{value}: must be >= {minimum}")
+        if maximum is not None and value > maximum:
+            raise argparse.ArgumentTypeError(f"{value}: must be <= {maximum}")
         return value
     parse.__name__ = f"integer >= {minimum}"
     return parse
+
+
+MAX_ITERATIONS = 10_000
+"""The largest --max-iter / --iterations (MPSP converges in ~3–10; the per-iteration history
+and an unrolled gradient's residuals grow with it)."""
 
 
 def _positive_float(text: str) -> float:
@@ -104,8 +112,8 @@ def _add_solver_args(parser: argparse.ArgumentParser,
                         f"(default: {model_default})")
     parser.add_argument("--scheme", choices=("euler", "rk4"), default=None,
                         help="MPSP discrete map (default rk4; euler is the thesis')")
-    parser.add_argument("--max-iter", type=_int_at_least(1), default=None,
-                        help="MPSP/G-MPSP iteration limit (>= 1)")
+    parser.add_argument("--max-iter", type=_int_at_least(1, MAX_ITERATIONS), default=None,
+                        help=f"MPSP/G-MPSP iteration limit (1 to {MAX_ITERATIONS})")
     parser.add_argument("--guess", choices=("lqr", "zero"), default=None,
                         help="MPSP/G-MPSP initial control history (default lqr)")
 
@@ -173,7 +181,7 @@ def _cmd_simulate(args) -> int:
     import numpy as np
 
     from ._relative_orbit import initial_state, target_state
-    from ._simulate import drift_step_budget, propagate
+    from ._simulate import MAX_DRIFT_ORBITS, drift_orbits, drift_step_budget, propagate
 
     scenario = _scenario_from_args(args)
     model = MODELS[args.model]
@@ -183,6 +191,11 @@ def _cmd_simulate(args) -> int:
     dynamics = params.plant if model.name == "truth" else params.dynamics
     x0 = initial_state(params)
     chief = scenario.plant_chief if model.name == "truth" else scenario.chief
+    orbits = drift_orbits(scenario.tf_s, chief.a_km, scenario.mu_km3_s2)
+    if orbits > MAX_DRIFT_ORBITS:
+        raise UsageError(f"transfer.tf_s = {scenario.tf_s:g}: a free drift of {orbits:.3g} chief "
+                         f"orbits is longer than the {MAX_DRIFT_ORBITS:g} orbits simulate "
+                         "integrates (~10^7 adaptive steps, minutes); shorten it")
     budget = drift_step_budget(scenario.tf_s, chief.a_km, chief.e, scenario.mu_km3_s2)
     final = propagate(model, dynamics, x0, jnp.reshape(params.tf, (1,)), max_steps=budget,
                       throw=False)[-1]
@@ -443,6 +456,9 @@ def _cmd_bench(args) -> int:
     from ._bench import BENCH_METHODS, format_bench, run_bench
 
     methods = [m.strip() for m in args.methods.split(",") if m.strip()]
+    if not methods:
+        raise UsageError(f"--methods {args.methods!r}: give at least one method (choose from "
+                         f"{', '.join(BENCH_METHODS)})")
     for m in methods:
         if m not in BENCH_METHODS:
             raise UsageError(f"--methods: unknown method {m!r} (choose from "
@@ -482,9 +498,11 @@ def _cmd_grad(args) -> int:
         raise UsageError(f"--scheme does not apply to {args.method}")
     if (args.guess or args.max_iter is not None) and args.method not in ("mpsp", "gmpsp"):
         raise UsageError(f"--guess and --max-iter do not apply to {args.method}")
-    # the gradient holds the forward solve's residuals too: twice a solve's memory
-    check_solve_fits(args.method, 2 * scenario.n_steps,
-                     what=f"the gradient of {args.method} with N = {scenario.n_steps} steps")
+    # the gradient holds the forward solve's residuals, of every update when unrolled
+    updates = args.iterations if args.mode == "unrolled" else 1
+    check_solve_fits(args.method, 2 * updates * scenario.n_steps,
+                     what=f"the gradient of {args.method} with N = {scenario.n_steps} steps"
+                     + (f" through {updates} updates" if updates > 1 else ""))
     model = args.model or ("j2" if scenario.j2 else "kepler")
     record = solve_gradient(scenario, args.method, args.of, keys, model=model,
                             scheme=args.scheme or "rk4", mode=args.mode,
@@ -639,7 +657,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_solver_args(p, model_default="j2 with J2 on, else kepler")
     p.add_argument("--mode", choices=("implicit", "unrolled"), default="implicit",
                    help="implicit (KKT at the optimum, default) or unrolled (--iterations K)")
-    p.add_argument("--iterations", type=_int_at_least(1), default=None,
+    p.add_argument("--iterations", type=_int_at_least(1, MAX_ITERATIONS), default=None,
                    help="updates to differentiate through with --mode unrolled")
     p.add_argument("--check", action="store_true",
                    help="also central finite differences and the relative error per key")
@@ -661,6 +679,9 @@ def main(argv: list[str] | None = None) -> int:
     except (UsageError, ScenarioError, ResourceError) as err:
         print(f"sff-jax: error: {err}", file=sys.stderr)
         return EXIT_BAD_INPUT
+    except KeyboardInterrupt:  # Ctrl-C: one line, the shell's status for SIGINT
+        print("sff-jax: interrupted", file=sys.stderr)
+        return 130
     except BrokenPipeError:  # e.g. `sff-jax scenarios | head`
         sys.stderr.close()
         return 0

@@ -232,14 +232,28 @@ def _propagate(model, params, X0, ts, integrator):
     return jax.vmap(model.to_hill, in_axes=(0, None))(sol.ys, params)
 
 
+MAX_DRIFT_ORBITS = 1e5
+"""The longest free drift `sff-jax simulate` integrates, in chief orbits (~10^7 Dopri8 steps)."""
+
+
+def drift_orbits(span_s: float, a_km: float, mu_km3_s2: float) -> float:
+    """How many chief orbits (period 2π·sqrt(a³/μ)) a span of `span_s` seconds covers; inf when
+    the period underflows to 0 s, 0 when it overflows."""
+    try:
+        period = 2.0 * math.pi * math.sqrt(a_km**3 / mu_km3_s2)
+    except OverflowError:
+        return 0.0
+    return span_s / period if period > 0 else math.inf
+
+
 def drift_step_budget(span_s: float, a_km: float, e: float, mu_km3_s2: float) -> int:
     """A step budget for one adaptive free-drift solve over `span_s` seconds about a chief of
     semi-major axis `a_km` and eccentricity `e`: 65536 steps per chief orbit (Dopri8 at
     rtol = atol = 1e-13 takes ~10² per orbit at moderate e; the budget is only a bound, the
     loop stops at t_f), at least 65536, more for e near 1 where perigee passes need small
     steps."""
-    period = 2.0 * math.pi * math.sqrt(a_km**3 / mu_km3_s2)
-    orbits = math.ceil(span_s / period) if math.isfinite(span_s / period) else 1
+    orbits = drift_orbits(span_s, a_km, mu_km3_s2)
+    orbits = math.ceil(orbits) if math.isfinite(orbits) else 1
     per_orbit = 65536 * max(1, math.ceil(1.0 / max(1.0 - e, 1e-6) ** 1.5 / 8))
     return int(min(max(orbits, 1) * per_orbit, 2**31 - 1))
 

@@ -42,12 +42,14 @@ from ._solve import METHODS, default_model
 from ._static_programming import IterationOptions
 from ._status import Status
 from ._sweep_dir import (
+    IDENTITY_KEY,
     METADATA,
     DirectoryLock,
     SweepError,
     check_chunk,
     chunk_files,
     chunk_path,
+    identity_digest,
     prepare_directory,
     sweep_identity,
     warn,
@@ -95,6 +97,8 @@ def parse_axis(name: str, spec: str, samples: int | None, rng: np.random.Generat
             raise SweepError(f"{flag} {spec}: with --samples give a distribution such as "
                              "uniform(0,0.5) or one value, not a grid")
         start, stop, count = float(m[1]), float(m[2]), int(m[3])
+        if not (math.isfinite(start) and math.isfinite(stop)):
+            raise SweepError(f"{flag} {spec}: START and STOP must be finite numbers")
         if count < 1:
             raise SweepError(f"{flag} {spec}: COUNT must be >= 1")
         _check_rows(count, f"{flag} {spec}")
@@ -105,6 +109,8 @@ def parse_axis(name: str, spec: str, samples: int | None, rng: np.random.Generat
         if samples is None:
             raise SweepError(f"{flag} {spec}: a distribution needs --samples S")
         kind, p1, p2 = m[1], float(m[2]), float(m[3])
+        if not (math.isfinite(p1) and math.isfinite(p2)):
+            raise SweepError(f"{flag} {spec}: the parameters must be finite numbers")
         if kind == "uniform":
             if not p1 < p2:
                 raise SweepError(f"{flag} {spec}: uniform(lo,hi) needs lo < hi")
@@ -296,12 +302,15 @@ def _device_layout(tree):
     return jax.device_put(tree, sharding)
 
 
-def _write_parquet(path: str, columns: dict[str, np.ndarray]) -> None:
+def _write_parquet(path: str, columns: dict[str, np.ndarray], identity: str) -> None:
+    """Write a chunk (to a temporary name, then renamed), tagged with its sweep's identity
+    digest in the Parquet schema metadata."""
     import pyarrow as pa
     import pyarrow.parquet as pq
 
     tmp = path + ".tmp"
-    pq.write_table(pa.table(columns), tmp)
+    table = pa.table(columns).replace_schema_metadata({IDENTITY_KEY: identity})
+    pq.write_table(table, tmp)
     os.replace(tmp, path)
 
 
@@ -393,6 +402,7 @@ def run_sweep(base: Scenario, table: dict[str, np.ndarray], out_dir: str, *, met
     options_record = _options_record(options)
     inputs = {k: (metadata or {}).get(k) for k in ("axes", "seed", "samples", "j2")}
     identity = sweep_identity(base, method, options_record, digest, chunk, inputs)
+    tag = identity_digest(identity)
     created = prepare_directory(out_dir, identity, resume=resume)
     meta_path = os.path.join(out_dir, METADATA)
     fresh = not os.path.exists(meta_path)
@@ -431,7 +441,7 @@ def run_sweep(base: Scenario, table: dict[str, np.ndarray], out_dir: str, *, met
                 continue
             rows = _chunk_rows(i, chunk, n_rows)
             problem = check_chunk(path, {k: v[rows] for k, v in table.items()},
-                                  RESULT_COLUMNS)
+                                  RESULT_COLUMNS, tag)
             if problem is not None:
                 warn(f"{path} is damaged ({problem}): recomputing it")
                 os.remove(path)
@@ -448,7 +458,7 @@ def run_sweep(base: Scenario, table: dict[str, np.ndarray], out_dir: str, *, met
             n = rows.stop - rows.start  # the padded rows are dropped
             columns = ({k: v[rows] for k, v in table.items()}
                        | {k: v[:n] for k, v in solution_columns(sol).items()})
-            _write_parquet(chunk_path(out_dir, i), columns)
+            _write_parquet(chunk_path(out_dir, i), columns, tag)
             written += 1
             done += n
             bar.update(done)
@@ -483,8 +493,9 @@ def read_sweep(out_dir: str):
                              "--resume to recompute it") from None
     try:
         df = pa.concat_tables(tables).to_pandas()
-    except pa.ArrowInvalid as err:
-        raise SweepError(f"{out_dir}: the chunk files do not share one schema ({err})") \
+    except pa.ArrowInvalid:
+        raise SweepError(f"{out_dir}: the chunk files do not share one schema (chunks of "
+                         "different sweeps?); rerun the sweep with --resume to check them") \
             from None
     return df.sort_values("scenario").reset_index(drop=True)
 

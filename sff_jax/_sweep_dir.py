@@ -76,6 +76,18 @@ def sweep_identity(base, method: str, options: dict, table_digest: str, chunk: i
             "chunk": chunk}
 
 
+IDENTITY_KEY = "sff_jax.sweep_identity"
+"""The Parquet schema-metadata key under which each chunk carries its sweep's identity digest."""
+
+
+def identity_digest(identity: dict) -> str:
+    """A digest of a sweep identity (canonical JSON, SHA-256)."""
+    import hashlib
+
+    text = json.dumps(identity, sort_keys=True, separators=(",", ":"))
+    return hashlib.sha256(text.encode()).hexdigest()
+
+
 def _flatten(tree, prefix: str = "") -> dict:
     if isinstance(tree, dict):
         out = {}
@@ -173,15 +185,20 @@ def prepare_directory(out_dir: str, identity: dict, *, resume: bool) -> bool:
     return created
 
 
-def check_chunk(path: str, expected: dict[str, np.ndarray], result_columns) -> str | None:
-    """Why the chunk file at `path` does not hold the rows `expected` (its input columns), or
-    None when it does. `result_columns`: the result columns it must also have."""
+def check_chunk(path: str, expected: dict[str, np.ndarray], result_columns,
+                identity: str) -> str | None:
+    """Why the chunk file at `path` does not hold the rows `expected` (its input columns) of the
+    sweep with identity digest `identity`, or None when it does. `result_columns`: the result
+    columns it must also have."""
     import pyarrow.parquet as pq
 
     try:
         table = pq.read_table(path)
     except Exception as err:  # pyarrow raises several types for a damaged file
         return f"unreadable: {type(err).__name__}: {str(err).splitlines()[0] if str(err) else ''}"
+    tag = (table.schema.metadata or {}).get(IDENTITY_KEY.encode(), b"").decode(errors="replace")
+    if tag != identity:
+        return "written by another sweep (its identity tag differs)"
     n = expected["scenario"].size
     if table.num_rows != n:
         return f"{table.num_rows} rows, expected {n}"

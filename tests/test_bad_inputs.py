@@ -156,6 +156,20 @@ def test_bad_sweep_numbers_are_refused(tmp_path, capsys, flag, value, rule):
     assert not (tmp_path / "o").exists()
 
 
+@pytest.mark.parametrize("axis, spec, rule", [
+    ("--e", "uniform(0,1e400)", "finite"), ("--rho-f", "0:1e400:3", "finite"),
+    ("--theta0", "normal(nan,1)", "expected START:STOP:COUNT"),
+])
+def test_non_finite_axis_parameters_are_refused(tmp_path, capsys, axis, spec, rule):
+    _refused(capsys, ["sweep", "--method", "lqr", "--out", str(tmp_path / "o"), "--samples",
+                      "3", axis, spec] if "(" in spec else
+             ["sweep", "--method", "lqr", "--out", str(tmp_path / "o"), axis, spec], axis, rule)
+
+
+def test_bench_without_methods_is_refused(capsys):
+    _refused(capsys, ["bench", "--methods", ","], "--methods", "at least one method")
+
+
 def test_unusable_out_directories_are_refused(tmp_path, capsys):
     scenario = _file(tmp_path, BASE)
     a_file = tmp_path / "a_file"
@@ -248,6 +262,26 @@ def test_long_free_drift_works_and_matches_two_body_truth(tmp_path, capsys):
     # 10^5 steps) leaves a global error of order 1e-8 of the orbit radius (1.2e-4 km seen
     # here); the bound is 1e-7 of a = 10^4 km.
     np.testing.assert_allclose(doc["final_state"][0::2], expected[0::2], atol=1e-7 * 10000.0)
+
+
+def test_free_drift_beyond_the_integrator_span_is_refused(tmp_path, capsys):
+    text = _set(BASE, "transfer", "tf_s", "1e12")
+    _refused(capsys, ["simulate", "--scenario-file", _file(tmp_path, text)], "transfer.tf_s",
+             "chief orbits")
+    # A chief period that underflows to 0 s (a = 1e-300 km, allowed below the surface)
+    tiny = _set(BASE, "chief", "a_km", "1e-300").replace(
+        "[chief]\n", "[chief]\nallow_subsurface_perigee = true\n")
+    _refused(capsys, ["simulate", "--scenario-file", _file(tmp_path, tiny, "tiny.toml")],
+             "transfer.tf_s", "inf chief orbits")
+
+
+@pytest.mark.parametrize("argv", [
+    ["solve", "--method", "mpsp", "--max-iter", "100000000000"],
+    ["grad", "--method", "mpsp", "--of", "effort", "--wrt", "chief.e", "--mode", "unrolled",
+     "--iterations", "99999999999"],
+])
+def test_iteration_counts_beyond_the_limit_are_refused(capsys, argv):
+    _refused(capsys, argv, argv[-2], "must be <= 10000")
 
 
 # -- exit statuses and JSON --------------------------------------------------------------------

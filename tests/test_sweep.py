@@ -146,7 +146,10 @@ def test_bench_json_has_the_documented_fields(capsys):
             assert key in row
         assert row["solve_s_median"] > 0
         if row["method"] in ("mpsp", "gmpsp"):
-            assert row["iteration_s_median"] > 0 and row["terminal_error_max"] <= 1e-9
+            # The per-iteration time is a slope between two timings: at N = 200 on a loaded
+            # machine it can be lost in the noise, and is then reported as null, not <= 0.
+            assert row["iteration_s_median"] is None or row["iteration_s_median"] > 0
+            assert row["terminal_error_max"] <= 1e-9
     assert {(h["batch"], h["N"]) for h in report["gmpsp_over_mpsp"]} == {(1, 200), (1, 400)}
     assert any(s["method"] == "mpsp" for s in report["scaling"])
     assert main(["bench", "--batch", "0"]) == 2

@@ -142,13 +142,17 @@ def test_damaged_chunks_are_named_and_recomputed(whole, tmp_path, capsys):
     assert read_sweep(str(out)).equals(whole[1])
 
 
-def test_a_chunk_of_other_inputs_is_recomputed(whole, tmp_path, capsys):
+@pytest.mark.parametrize("other", [{"axes": {"e": "0.2:0.3:5"}}, {"model": "kepler"}])
+def test_a_chunk_of_another_sweep_is_recomputed(whole, tmp_path, capsys, other):
+    """A chunk copied in from another sweep, with other inputs or with the same inputs solved
+    on another model, is recognised by the identity tag each chunk carries."""
     out = tmp_path / "mixed"
     _sweep(out)
-    _sweep(tmp_path / "other", axes={"e": "0.2:0.3:5"})
+    _sweep(tmp_path / "other", **other)
     os.replace(tmp_path / "other" / "chunk-00001.parquet", out / "chunk-00001.parquet")
     _sweep(out, resume=True)
-    assert "holds other inputs than this sweep's" in capsys.readouterr().err
+    assert "chunk-00001.parquet is damaged (written by another sweep" in \
+        capsys.readouterr().err
     assert read_sweep(str(out)).equals(whole[1])
 
 
