@@ -201,11 +201,12 @@ def _cmd_simulate(args) -> int:
                       throw=False)[-1]
     final = np.asarray(final)
     target = np.asarray(target_state(params))
-    if not np.all(np.isfinite(final)):
+    code = EXIT_OK
+    if not np.all(np.isfinite(final)):  # reported, and the (non-finite) state still printed
         print(f"sff-jax: the free drift did not reach t_f = {scenario.tf_s:g} s on model "
               f"{model.name!r}: the integration failed (step budget {budget} exhausted, or the "
               "state diverged)", file=sys.stderr)
-        return EXIT_NOT_CONVERGED
+        code = EXIT_NOT_CONVERGED
     deviation = final - target
     position_error = float(np.linalg.norm(deviation[0::2]))
     velocity_error = float(np.linalg.norm(deviation[1::2]))
@@ -215,8 +216,9 @@ def _cmd_simulate(args) -> int:
             "initial_state": np.asarray(x0).tolist(), "final_state": final.tolist(),
             "target_state": target.tolist(), "deviation": deviation.tolist(),
             "position_deviation_km": position_error, "velocity_deviation_km_s": velocity_error,
+            "status": "converged" if code == EXIT_OK else "failed",
         })
-        return EXIT_OK
+        return code
     print(f"free drift of scenario {scenario.name!r} on model {model.name!r} "
           f"({model.description}), t_f = {scenario.tf_s:g} s")
     print(f"{'state':<12} {'X(0)':>15} {'X(t_f)':>15} {'X*(t_f)':>15} {'deviation':>15}")
@@ -225,7 +227,7 @@ def _cmd_simulate(args) -> int:
         print(f"{label:<12} {a:>15.6e} {b:>15.6e} {c:>15.6e} {d:>15.6e}")
     print(f"|position deviation| = {position_error:.6e} km, "
           f"|velocity deviation| = {velocity_error:.6e} km/s")
-    return 0
+    return code
 
 
 def _write_controls_csv(path: str, ts, controls) -> None:
@@ -675,7 +677,11 @@ def main(argv: list[str] | None = None) -> int:
         args.argv = list(sys.argv[1:] if argv is None else argv)
         if args.func is not _cmd_bench:  # bench times compiles: it runs with the cache off
             enable_compilation_cache()
-        return args.func(args)
+        import numpy as np
+
+        # Overflow in a reported metric of a diverged run is already reported by its status.
+        with np.errstate(over="ignore", invalid="ignore"):
+            return args.func(args)
     except (UsageError, ScenarioError, ResourceError) as err:
         print(f"sff-jax: error: {err}", file=sys.stderr)
         return EXIT_BAD_INPUT

@@ -5,9 +5,9 @@ Output (a directory): `metadata.json` (versions, device, dtype, command line, se
 base scenario, chunk size, and the sweep's identity) and one Parquet file per chunk,
 `chunk-00000.parquet`, …, each written to a temporary name and renamed, so a killed sweep
 loses at most the chunk in flight and `resume=True` solves only the missing chunks. Parquet
-because it is columnar, typed and compressed, keeps float64 exactly, and pandas
-(`pd.read_parquet(DIR)`), polars (`pl.read_parquet(f"{DIR}/*.parquet")`) and pyarrow read the
-directory directly; `read_sweep` returns it as one pandas DataFrame sorted by scenario index.
+because it is columnar, typed and compressed, keeps float64 exactly, and pandas, polars
+(`pl.read_parquet(f"{DIR}/chunk-*.parquet")`) and pyarrow read the chunk files; `read_sweep`
+returns them as one pandas DataFrame sorted by scenario index.
 
 Chunks have a fixed size: the last one is padded with copies of its last scenario (the padded
 rows are dropped), so every chunk runs the same compiled function. With several devices each

@@ -76,6 +76,9 @@ def sweep_identity(base, method: str, options: dict, table_digest: str, chunk: i
             "chunk": chunk}
 
 
+OUTPUT_FILES = ("results.csv", "sweep_maps.png", "sweep_histograms.png")
+"""What a sweep writes besides its chunks and metadata (`--csv`, `--plot`)."""
+
 IDENTITY_KEY = "sff_jax.sweep_identity"
 """The Parquet schema-metadata key under which each chunk carries its sweep's identity digest."""
 
@@ -168,6 +171,10 @@ def prepare_directory(out_dir: str, identity: dict, *, resume: bool) -> bool:
         if chunks:
             raise SweepError(f"--out {out_dir} holds {len(chunks)} chunk file(s) of an earlier "
                              f"sweep and no {METADATA}: remove them or choose another directory")
+        leftovers = sorted(n for n in os.listdir(out_dir) if n in OUTPUT_FILES)
+        if leftovers:
+            raise SweepError(f"--out {out_dir} holds {leftovers[0]} of an earlier sweep: remove "
+                             "it or choose another directory")
         return created
     if not has_meta:
         if chunks:

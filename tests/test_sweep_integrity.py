@@ -87,6 +87,11 @@ def test_a_new_sweep_never_reuses_stale_chunks(whole, tmp_path):
     with pytest.raises(SweepError, match="no metadata.json"):
         _sweep(out, resume=True)
     assert {p: p.read_bytes() for p in out.glob("chunk-*.parquet")} == before
+    for path in before:
+        os.remove(path)
+    (out / "results.csv").write_text("scenario,e\n0,0.1\n")  # `--csv` of the earlier sweep
+    with pytest.raises(SweepError, match="holds results.csv of an earlier sweep"):
+        _sweep(out)
 
 
 HOLD_LOCK = """
