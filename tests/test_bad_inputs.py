@@ -12,40 +12,13 @@ import pytest
 import reference
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
+from test_scenario import VALID_TOML
 
 import sff_jax as sj
 from sff_jax._cli import EXIT_BAD_INPUT, EXIT_NOT_CONVERGED, EXIT_OK, main
 from sff_jax._resources import BYTES_PER_STEP, compiled_bytes
 
-BASE = """\
-[chief]
-a_km = 10000.0
-e = 0.15
-i_deg = 0.0
-raan_deg = 0.0
-argp_deg = 0.0
-nu0_deg = 10.0
-[deputy.initial]
-rho_km = 0.5
-theta_deg = 45.0
-a_km = 0.0
-b_km = 0.0
-m = 1.0
-n = 0.0
-[deputy.final]
-rho_km = 5.0
-theta_deg = 60.0
-a_km = 0.0
-b_km = 0.0
-m = 1.5
-n = 0.0
-[transfer]
-tf_s = 200.0
-dt_s = 2.0
-[model]
-j2 = false
-mu_km3_s2 = 398601.0
-"""
+BASE = VALID_TOML.replace("tf_s = 2000.0", "tf_s = 200.0").replace("dt_s = 1.0", "dt_s = 2.0")
 """The README's scenario file with t_f = 200 s, Δt = 2 s (N = 100)."""
 
 SOLVE = ("solve", "--method", "mpsp", "--model", "kepler")
