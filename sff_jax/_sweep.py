@@ -35,7 +35,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from ._environment import environment
-from ._resources import HOST_BYTES_PER_ROW, ResourceError, check_fits, solve_bytes
+from ._resources import HOST_BYTES_PER_ROW, check_fits, solve_bytes
 from ._scenario import PlantOverride, Scenario, ScenarioError
 from ._solution import Solution
 from ._solve import METHODS, default_model
@@ -125,21 +125,17 @@ def parse_axis(name: str, spec: str, samples: int | None, rng: np.random.Generat
 
 
 def _check_rows(n_rows: int, what: str) -> None:
-    try:
-        check_fits(f"{what}: {n_rows} rows", n_rows * HOST_BYTES_PER_ROW,
-                   "fewer rows; a sweep keeps every row on the host", plural=True)
-    except ResourceError as err:
-        raise SweepError(str(err)) from None
+    """Raise `ResourceError` when `n_rows` sweep rows cannot fit in host memory."""
+    check_fits(f"{what}: {n_rows} rows", n_rows * HOST_BYTES_PER_ROW,
+               "fewer rows; a sweep keeps every row on the host", plural=True)
 
 
 def check_sweep_size(n_rows: int, chunk: int, method: str, n_steps: int) -> None:
-    """Refuse a sweep whose rows (host) and chunk (one compiled call) cannot fit in memory."""
-    try:
-        check_fits(f"a sweep of {n_rows} rows with --chunk {chunk} at N = {n_steps}",
-                   n_rows * HOST_BYTES_PER_ROW + solve_bytes(method, n_steps, chunk),
-                   "use a smaller --chunk, fewer rows or fewer steps")
-    except ResourceError as err:
-        raise SweepError(str(err)) from None
+    """Raise `ResourceError` when a sweep's rows (host) and chunk (one compiled call) cannot
+    fit in memory."""
+    check_fits(f"a sweep of {n_rows} rows with --chunk {chunk} at N = {n_steps}",
+               n_rows * HOST_BYTES_PER_ROW + solve_bytes(method, n_steps, chunk),
+               "use a smaller --chunk, fewer rows or fewer steps")
 
 
 def sweep_table(axes: dict[str, str], *, j2: str | None = None, samples: int | None = None,
@@ -446,10 +442,9 @@ def run_sweep(base: Scenario, table: dict[str, np.ndarray], out_dir: str, *, met
                 warn(f"{path} is damaged ({problem}): recomputing it")
                 os.remove(path)
                 todo.append(i)
-        bar = Progress(sum(_chunk_rows(i, chunk, n_rows).stop - i * chunk for i in mine),
-                       enabled=progress)
-        done = sum(_chunk_rows(i, chunk, n_rows).stop - i * chunk for i in mine
-                   if i not in todo)
+        sizes = {i: _chunk_rows(i, chunk, n_rows).stop - i * chunk for i in mine}
+        bar = Progress(sum(sizes.values()), enabled=progress)
+        done = sum(n for i, n in sizes.items() if i not in todo)
         bar.update(done)
         for i in todo:
             rows = _chunk_rows(i, chunk, n_rows)
