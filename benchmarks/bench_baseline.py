@@ -30,10 +30,10 @@ def main():
     print(f"{'method':>6} {'scenario':>18} {'N':>5} {'batch':>5} {'compile [s]':>12} "
           f"{'median [s]':>11} {'min':>7} {'max':>7} {'per scenario [s]':>17}")
     for method, name, options in CASES:
-        fn = {"lqr": sj.solve_lqr, "sdre": sj.solve_sdre, "fsdre": sj.solve_fsdre}[method]
+        solver = {"lqr": sj.LQR, "sdre": sj.SDRE, "fsdre": sj.FiniteSDRE}[method](**options)
         scenario = sj.get_scenario(name)
         params = scenario.params()
-        single = jax.jit(lambda p, f=fn, o=options: f(p, **o))
+        single = jax.jit(lambda p, s=solver: sj.solve(p, s))
         c, med, lo, hi = time_compiled(single, params, repeats=args.repeats)
         print(f"{method:>6} {name:>18} {scenario.n_steps:>5} {1:>5} {c:>12.2f} {med:>11.3f} "
               f"{lo:>7.3f} {hi:>7.3f} {med:>17.4f}")
@@ -41,7 +41,7 @@ def main():
         batch = jax.tree.map(lambda *v: jnp.stack(v), *[
             scenario.replace(chief=sj.ChiefElements(10000.0, float(e), 0.0, 0.0, 0.0, 10.0))
             .params() for e in eccs])
-        batched = jax.jit(jax.vmap(lambda p, f=fn, o=options: f(p, **o)))
+        batched = jax.jit(jax.vmap(lambda p, s=solver: sj.solve(p, s)))
         c, med, lo, hi = time_compiled(batched, batch, repeats=max(1, args.repeats // 2))
         print(f"{method:>6} {name:>18} {scenario.n_steps:>5} {args.batch:>5} {c:>12.2f} "
               f"{med:>11.3f} {lo:>7.3f} {hi:>7.3f} {med / args.batch:>17.4f}")

@@ -28,9 +28,9 @@ def main():
     args = repeats_and_batch(__doc__)
     print(f"{'method':>18} {'scenario':>15} {'N':>5} {'batch':>5} {'compile [s]':>12} "
           f"{'median [s]':>11} {'min':>7} {'max':>7} {'per scenario [s]':>17}")
-    cases = {"lqr": lambda p: sj.solve_lqr(p), "lqr-nn": lambda p: sj.solve_lqr_nn(p),
-             "lqr-nn (thesis)": lambda p: sj.solve_lqr_nn(p, posing="thesis"),
-             "sdre (plant)": lambda p: sj.solve_sdre(p, design="plant")}
+    cases = {"lqr": lambda p: sj.solve(p, sj.LQR()), "lqr-nn": lambda p: sj.solve(p, sj.LQRNN()),
+             "lqr-nn (thesis)": lambda p: sj.solve(p, sj.LQRNN(posing="thesis")),
+             "sdre (plant)": lambda p: sj.solve(p, sj.SDRE(design="plant"))}
     for name in ("thesis-lqrnn", "lqrnn-physical"):
         scenario = sj.get_scenario(name)
         params = scenario.params()
@@ -51,7 +51,7 @@ def main():
     gammas = jnp.geomspace(0.01, 1.0, args.batch)
     settings = jax.vmap(lambda g: eqx.tree_at(lambda s: s.gains.gamma, base,
                                               jnp.full(3, g)))(gammas)
-    over_gamma = jax.jit(jax.vmap(lambda st: sj.solve_lqr_nn(params, settings=st)))
+    over_gamma = jax.jit(jax.vmap(lambda st: sj.solve(params, sj.LQRNN(settings=st))))
     _row("lqr-nn over gamma", "lqrnn-physical", scenario.n_steps, args.batch,
          *time_compiled(over_gamma, settings, repeats=max(1, args.repeats // 2)))
 

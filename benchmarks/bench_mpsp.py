@@ -4,7 +4,7 @@ batch 1). The same as
 
     sff-jax bench --methods mpsp-euler,mpsp,gmpsp,ipopt --batch 1,64,1024 --N 2000
 
-with the timing rules of `sff_jax._bench`. Not a test: no thresholds.
+with the timing rules of `sff_jax._batch.bench`. Not a test: no thresholds.
 
     python benchmarks/bench_mpsp.py [--batch 1,64,1024] [--N 2000] [--repeats 3] [--json]
 """
@@ -13,7 +13,7 @@ import argparse
 import json
 import sys
 
-from sff_jax._bench import format_bench, run_bench
+from sff_jax._batch.bench import format_bench, run_bench
 
 
 def main():

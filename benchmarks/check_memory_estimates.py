@@ -5,7 +5,7 @@
 For every jitted method, model and MPSP scheme, compiles the program at each N and batch
 (batch 1 is the one-scenario program; larger batches the vmapped one a sweep runs) and prints
 XLA's figure (arguments + outputs + temporaries) beside the estimate
-`sff_jax._resources.BYTES_PER_STEP` gives, per step and scenario. Exits with status 1 if any
+`sff_jax._runtime.resources.BYTES_PER_STEP` gives, per step and scenario. Exits with status 1 if any
 estimate is below XLA's figure. Not a test (it compiles ~200 programs); the suite checks the
 largest coefficients.
 """
@@ -17,14 +17,15 @@ import sys
 import jax
 
 import sff_jax as sj
-from sff_jax._resources import BYTES_PER_STEP, compiled_bytes
+from sff_jax._runtime.resources import BYTES_PER_STEP, compiled_bytes
+from sff_jax._solve.timed import METHODS
 
 
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--n", default="100,200", help="comma-separated step counts")
     parser.add_argument("--batch", default="1,8,64", help="comma-separated batch sizes")
-    parser.add_argument("--methods", default=",".join(m for m, s in sj.METHODS.items()
+    parser.add_argument("--methods", default=",".join(m for m, s in METHODS.items()
                                                       if s.jitted))
     args = parser.parse_args()
     ns = [int(v) for v in args.n.split(",")]

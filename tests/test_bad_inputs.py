@@ -15,8 +15,8 @@ from hypothesis import strategies as st
 from test_scenario import VALID_TOML
 
 import sff_jax as sj
-from sff_jax._cli import EXIT_BAD_INPUT, EXIT_NOT_CONVERGED, EXIT_OK, main
-from sff_jax._resources import BYTES_PER_STEP, compiled_bytes
+from sff_jax._cli.main import EXIT_BAD_INPUT, EXIT_NOT_CONVERGED, EXIT_OK, main
+from sff_jax._runtime.resources import BYTES_PER_STEP, compiled_bytes
 
 BASE = VALID_TOML.replace("tf_s = 2000.0", "tf_s = 200.0").replace("dt_s = 1.0", "dt_s = 2.0")
 """The README's scenario file with t_f = 200 s, Δt = 2 s (N = 100)."""
@@ -164,12 +164,12 @@ def test_plot_without_matplotlib_is_refused_before_the_sweep(tmp_path, capsys, m
 
 
 def test_bad_controls_out_is_refused_before_the_solve(tmp_path, capsys, monkeypatch):
-    import sff_jax._solve
+    import sff_jax._solve.timed
 
     def no_solve(*args, **kwargs):
         raise AssertionError("solved before checking --controls-out")
 
-    monkeypatch.setattr(sff_jax._solve, "solve", no_solve)
+    monkeypatch.setattr(sff_jax._solve.timed, "solve", no_solve)
     scenario = _file(tmp_path, BASE)
     for path in (tmp_path / "missing" / "u.csv", tmp_path, ""):
         _refused(capsys, ["solve", "--method", "lqr", "--scenario-file", scenario,
@@ -266,7 +266,7 @@ def test_rendezvous_target_converges_and_json_is_strict(tmp_path, capsys):
     doc = _strict_json(out)
     assert code == EXIT_OK and doc["status"] == "converged", err
     assert doc["rho_error_pct"] is None
-    assert doc["terminal_position_error_km"] <= 1e-9 and doc["iterations"] <= 4
+    assert doc["terminal_position_error"] <= 1e-9 and doc["iterations"] <= 4
     assert all(row["rho_error_pct"] is None for row in doc["history"])
     # Stopped early: a documented non-zero status, and still valid JSON.
     code, out, _ = _run(capsys, *SOLVE, "--scenario-file", rendezvous, "--json",

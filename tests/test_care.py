@@ -8,6 +8,7 @@ import scipy.linalg as sla
 from jax.test_util import check_grads
 
 import sff_jax as sj
+from sff_jax._control.care import lqr_gain
 
 MU = sj.MU_EARTH_KM3_S2
 
@@ -74,7 +75,7 @@ def test_care_on_random_stabilisable_systems(seed, n, m):
     assert float(sol.residual) <= 1e-10
     reference = _scipy_refined(A, B, Q, R)
     np.testing.assert_allclose(sol.P, reference, rtol=1e-9, atol=1e-10 * np.abs(reference).max())
-    K, _ = sj.lqr_gain(A, B, Q, R)
+    K, _ = lqr_gain(A, B, Q, R)
     closed = A - B @ np.asarray(K)
     assert np.max(np.linalg.eigvals(closed).real) < 0  # stabilising
 

@@ -9,7 +9,7 @@ import pytest
 import reference
 
 import sff_jax as sj
-from sff_jax._cli import main
+from sff_jax._cli.main import main
 
 
 def _run(capsys, *argv):

@@ -12,8 +12,8 @@ import jax
 import pytest
 
 import sff_jax as sj
-from sff_jax._compile_cache import compilation_cache_dir
-from sff_jax._solve import METHODS, default_model
+from sff_jax._runtime.compile_cache import compilation_cache_dir
+from sff_jax._solve.timed import METHODS, default_model, method_solver
 
 SCENARIO = sj.get_scenario("thesis-mpsp-ecc").replace(dt_s=20.0)  # N = 100: tracing only
 
@@ -27,13 +27,13 @@ JITTED = [name for name, spec in METHODS.items() if spec.jitted]
 
 @pytest.mark.parametrize("method", JITTED)
 def test_solver_programs_have_no_host_callback(method):
-    spec = METHODS[method]
     model = default_model(method, SCENARIO)
     variants = [{"scheme": "euler", "model": "kepler"}, {"scheme": "rk4", "model": model}] \
         if method == "mpsp" else [{"model": model}]
-    solve = spec.function
     for options in variants:
-        found = _callbacks(lambda p, o=options: solve(p, **o), SCENARIO.params())
+        solver, model, _ = method_solver(method, **options)
+        found = _callbacks(lambda p, s=solver, m=model: sj.solve(p, s, model=m),
+                           SCENARIO.params())
         assert found == [], f"{method} {options}: {found}"
 
 

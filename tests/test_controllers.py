@@ -8,6 +8,10 @@ import pytest
 import scipy.linalg as sla
 
 import sff_jax as sj
+from sff_jax._control.finite_sdre import finite_sdre
+from sff_jax._control.sdc import psi, sdc_method1, sdc_method2
+from sff_jax._control.sdre import settling_time
+from sff_jax._dynamics.hill_models import kepler
 
 MU = sj.MU_EARTH_KM3_S2
 
@@ -43,7 +47,7 @@ def test_lqr_closed_loop_on_hcw_equals_exact_sampled_linear_system():
     recursion e_{k+1} = (Φ − ΓK)e_k, Φ = e^{AΔt}, Γ = ∫₀^Δt e^{As}ds B."""
     scenario = sj.get_scenario("thesis-lqr-circ").replace(tf_s=600.0)
     p = scenario.params()
-    sol = sj.solve_lqr(p, model="hcw")
+    sol = sj.solve(p, sj.LQR(), model="hcw")
     tracker, _ = sj.lqr_tracker(p)
     A = np.asarray(sj.hcw_matrix(p.dynamics.mean_motion))
     M = np.zeros((9, 9))
@@ -60,8 +64,8 @@ def test_lqr_closed_loop_on_hcw_equals_exact_sampled_linear_system():
 
 def test_lqr_eccentric_chief_is_worse_than_circular():
     """Thesis label STATE_ERROR_LQR: the HCW design degrades on an eccentric chief."""
-    circ = sj.solve_lqr(sj.get_scenario("thesis-lqr-circ").params())
-    ecc = sj.solve_lqr(sj.get_scenario("thesis-lqr-ecc").params())
+    circ = sj.solve(sj.get_scenario("thesis-lqr-circ").params(), sj.LQR())
+    ecc = sj.solve(sj.get_scenario("thesis-lqr-ecc").params(), sj.LQR())
     assert _pos(ecc.terminal_error) > 10 * _pos(circ.terminal_error)
     assert int(circ.status) == int(ecc.status) == sj.Status.CONVERGED
 
@@ -77,12 +81,12 @@ def _random_states(seed, scale_km, count=20):
 @pytest.mark.parametrize("scale_km", [0.01, 1.0, 100.0, 1000.0])
 def test_sdc_method1_reproduces_the_nonlinear_model(scale_km):
     params = sj.get_scenario("thesis-sdre-inf").params().dynamics
-    _check_factorisation(sj.sdc_method1, params, _random_states(1, scale_km), 37.0)
+    _check_factorisation(sdc_method1, params, _random_states(1, scale_km), 37.0)
 
 
 def _check_factorisation(sdc, params, states, t_step):
     ts = t_step * jnp.arange(len(states))
-    f = jax.vmap(lambda t, X: sj.kepler(t, X, jnp.zeros(3), params))(ts, states)
+    f = jax.vmap(lambda t, X: kepler(t, X, jnp.zeros(3), params))(ts, states)
     AX = jax.vmap(lambda t, X: sdc(t, X, params) @ X)(ts, states)
     for a, b in zip(np.asarray(AX), np.asarray(f), strict=True):
         np.testing.assert_allclose(a, b, rtol=1e-12, atol=1e-15 * np.abs(b).max())
@@ -91,12 +95,12 @@ def _check_factorisation(sdc, params, states, t_step):
 @pytest.mark.parametrize("scale_km", [0.01, 1.0, 100.0, 1000.0])
 def test_sdc_method2_reproduces_the_nonlinear_model_on_circular_chiefs(scale_km):
     params = sj.get_scenario("thesis-fsdre-e0").params().dynamics
-    _check_factorisation(sj.sdc_method2, params, _random_states(2, scale_km), 41.0)
+    _check_factorisation(sdc_method2, params, _random_states(2, scale_km), 41.0)
 
 
 def test_sdc_method2_is_guarded_at_x_zero():
     params = sj.get_scenario("thesis-fsdre-e0").params().dynamics
-    A = sj.sdc_method2(0.0, jnp.array([0.0, 1e-3, 5.0, 0.0, 1.0, 0.0]), params)
+    A = sdc_method2(0.0, jnp.array([0.0, 1e-3, 5.0, 0.0, 1.0, 0.0]), params)
     assert np.all(np.isfinite(A))
 
 
@@ -105,14 +109,14 @@ def test_psi_is_smooth_through_zero_and_matches_its_series():
     # ψ = Σ_{k≥1} c_k ξ^{k−1}/1.5 with (1 − ξ)^{-3/2} = Σ c_k ξ^k, c_k = c_{k−1}(k + ½)/k.
     series = (1 + 1.25 * xi + 35 / 24 * xi**2 + 105 / 64 * xi**3 + 693 / 384 * xi**4
               + 3003 / 1536 * xi**5)
-    np.testing.assert_allclose(jax.vmap(sj.psi)(xi), series, rtol=2e-15, atol=0)
+    np.testing.assert_allclose(jax.vmap(psi)(xi), series, rtol=2e-15, atol=0)
     # Closed form far from zero.
     big = np.array([-3.0, -0.5, 0.3, 0.9])
-    np.testing.assert_allclose(jax.vmap(sj.psi)(big), ((1 - big) ** -1.5 - 1) / (1.5 * big),
+    np.testing.assert_allclose(jax.vmap(psi)(big), ((1 - big) ** -1.5 - 1) / (1.5 * big),
                                rtol=1e-14)
     # First and second derivatives continuous through ξ = 0.
-    d1 = jax.vmap(jax.grad(sj.psi))(jnp.array([-1e-12, 0.0, 1e-12]))
-    d2 = jax.vmap(jax.grad(jax.grad(sj.psi)))(jnp.array([-1e-12, 0.0, 1e-12]))
+    d1 = jax.vmap(jax.grad(psi))(jnp.array([-1e-12, 0.0, 1e-12]))
+    d2 = jax.vmap(jax.grad(jax.grad(psi)))(jnp.array([-1e-12, 0.0, 1e-12]))
     np.testing.assert_allclose(d1, 1.25, rtol=1e-10)
     np.testing.assert_allclose(d2, 35 / 12, rtol=1e-10)
 
@@ -122,7 +126,7 @@ def test_psi_is_smooth_through_zero_and_matches_its_series():
 def test_sdre_method1_beats_method2_and_lqr_on_an_eccentric_chief():
     """Thesis label STATE_ERROR_SDC (e = 0.15, ρ 5 → 25 km)."""
     p = sj.get_scenario("thesis-sdre-inf").params()
-    one, two = sj.solve_sdre(p, sdc=1), sj.solve_sdre(p, sdc=2)
+    one, two = sj.solve(p, sj.SDRE(sdc=1)), sj.solve(p, sj.SDRE(sdc=2))
     assert _pos(one.terminal_error) * 10 < _pos(two.terminal_error)
     assert float(one.info["care_max_residual"]) <= 1e-10
     assert int(one.status) == sj.Status.CONVERGED
@@ -134,12 +138,12 @@ def test_sdre_settling_time_grows_with_r_in_one_vmapped_call():
     rs = [1e8, 1e9, 1e10, 1e11]
     batch = jax.tree.map(lambda *v: jnp.stack(v), *[base.replace(r_weight=r).params()
                                                     for r in rs])
-    sols = jax.vmap(lambda q: sj.solve_sdre(q, model="kepler"))(batch)
+    sols = jax.vmap(lambda q: sj.solve(q, sj.SDRE(), model="kepler"))(batch)
     settle = np.asarray(sols.info["settling_time_s"])
     assert np.all(np.isfinite(settle))
     assert np.all(np.diff(settle) > 0)
     assert np.all(np.diff(np.asarray(sols.delta_v)) < 0)  # and the effort falls
-    single = sj.solve_sdre(base.replace(r_weight=1e10).params(), model="kepler")
+    single = sj.solve(base.replace(r_weight=1e10).params(), sj.SDRE(), model="kepler")
     assert float(single.info["settling_time_s"]) == settle[2]
 
 
@@ -148,16 +152,16 @@ def test_settling_time_definition():
     ts = jnp.arange(5.0)
     states = jax.vmap(target.state)(ts) + jnp.array([[3.0], [0.5], [2.0], [0.1], [0.0]]) * \
         jnp.array([1.0, 0, 0, 0, 0, 0])
-    assert float(sj.settling_time(ts, states, target, 1.0)) == 3.0
-    assert float(sj.settling_time(ts, states, target, 0.01)) == 4.0
-    assert float(sj.settling_time(ts, states + 5.0, target, 0.01)) == np.inf
+    assert float(settling_time(ts, states, target, 1.0)) == 3.0
+    assert float(settling_time(ts, states, target, 0.01)) == 4.0
+    assert float(settling_time(ts, states + 5.0, target, 0.01)) == np.inf
 
 
 # --- finite-time SDRE ----------------------------------------------------------------------
 
 @pytest.mark.parametrize("name", ["thesis-fsdre-e0", "thesis-fsdre-e005", "thesis-fsdre-e015"])
 def test_finite_sdre_method1_meets_the_terminal_constraint(name):
-    sol = sj.solve_fsdre(sj.get_scenario(name).params(), sdc=1)
+    sol = sj.solve(sj.get_scenario(name).params(), sj.FiniteSDRE(sdc=1))
     assert abs(float(sol.rho_error_pct)) < 1.0  # the thesis' criterion
     assert _pos(sol.terminal_error) < 1e-5      # and far better than it
     assert int(sol.status) == sj.Status.CONVERGED
@@ -167,24 +171,24 @@ def test_finite_sdre_method1_meets_the_terminal_constraint(name):
 
 def test_finite_sdre_method1_beats_method2_widely_on_e015():
     p = sj.get_scenario("thesis-fsdre-e015").params()
-    one, two = sj.solve_fsdre(p, sdc=1), sj.solve_fsdre(p, sdc=2)
+    one, two = sj.solve(p, sj.FiniteSDRE(sdc=1)), sj.solve(p, sj.FiniteSDRE(sdc=2))
     assert 100 * _pos(one.terminal_error) < _pos(two.terminal_error)
 
 
 def test_finite_sdre_last_steps_bounded_under_model_mismatch():
     """Designed on a circular chief, flown on the e = 0.5 plant with J2 (thesis-lqrnn): the
     plans must keep correcting to the end without the control blowing up."""
-    sol = sj.solve_fsdre(sj.get_scenario("thesis-lqrnn").params())
+    sol = sj.solve(sj.get_scenario("thesis-lqrnn").params(), sj.FiniteSDRE())
     u = np.linalg.norm(np.asarray(sol.controls), axis=1)
     assert u[-10:].max() <= 1.5 * u[:-10].max()
     assert _pos(sol.terminal_error) < 1e-4
 
 
 def test_equilibrated_phi12_is_well_conditioned_at_every_horizon():
-    from sff_jax._fsdre import equilibration
+    from sff_jax._control.finite_sdre import equilibration
 
     p = sj.get_scenario("thesis-fsdre-e015").params()
-    controller = sj.finite_sdre(p)
+    controller = finite_sdre(p)
     H = controller.hamiltonian(0.0, sj.initial_state(p))
     for horizon in (2000.0, 100.0, 10.0, 1.0):
         M = jax.scipy.linalg.expm(H * horizon)[:6, 6:]
@@ -202,7 +206,10 @@ def test_batch_of_scenarios_equals_single_solves(method):
     scenarios = [base.replace(chief=sj.ChiefElements(10000.0, e, 0.0, 0.0, 0.0, 10.0),
                               final=sj.RelativeOrbit(rho, theta, 0.0, 0.0, 1.5, 0.0))
                  for e, rho, theta in cases]
-    fn = {"lqr": sj.solve_lqr, "sdre": sj.solve_sdre, "fsdre": sj.solve_fsdre}[method]
+    solver = {"lqr": sj.LQR(), "sdre": sj.SDRE(), "fsdre": sj.FiniteSDRE()}[method]
+
+    def fn(q, model):
+        return sj.solve(q, solver, model=model)
     params = [s.params() for s in scenarios]
     batch = jax.tree.map(lambda *v: jnp.stack(v), *params)
     sols = jax.vmap(lambda q: fn(q, model="kepler"))(batch)

@@ -11,10 +11,10 @@ import pytest
 from jax.test_util import check_grads
 
 import sff_jax as sj
-from sff_jax._cli import main
-from sff_jax._grad_keys import base_value
+from sff_jax._cli.main import main
+from sff_jax._scenario.keys import base_value
 
-KEYS = tuple(k for k in sj.GRAD_KEYS if k not in ("transfer.dt_s", "weights.q", "weights.r"))
+KEYS = tuple(k for k in sj.SCENARIO_KEYS if k not in ("transfer.dt_s", "weights.q", "weights.r"))
 """Every parameter of the issue but the weight: chief a, e, i, (Ω, ω,) ν₀; both relative
 orbits; t_f; μ; J2 (t_f covers Δt at fixed N; q only shapes the LQR guess)."""
 
@@ -27,8 +27,8 @@ def _own(e: float, a_km: float, rho_f: float, theta_f: float) -> sj.Scenario:
         name=f"own-e{e}")
 
 
-def _effort(config, build):
-    return lambda x, base: sj.differentiable_solve(build(x, base), config, truth=False).effort
+def _effort(solver, model, build):
+    return lambda x, base: sj.solve(build(x, base), solver, model=model, verify=False).effort
 
 
 @pytest.mark.slow
@@ -41,9 +41,8 @@ def test_implicit_gradients_match_finite_differences(group):
                      _own(0.5, 20000.0, 60.0, 120.0)]
     else:
         scenarios = [sj.PRESETS["thesis-mpsp-j2"]]
-    config = sj.SolveConfig(model=group)
     build = sj.params_with(scenarios[0], KEYS)
-    f = _effort(config, build)
+    f = _effort(sj.MPSP(), group, build)
     bases = jax.tree.map(lambda *v: jnp.stack(v), *[s.params() for s in scenarios])
     xs = jnp.array([[base_value(s, k) for k in KEYS] for s in scenarios])
     grads = jax.jit(jax.vmap(jax.grad(f)))(xs, bases)
@@ -60,7 +59,7 @@ def test_implicit_gradients_match_finite_differences(group):
     # zero (a finite difference sees only the guess-dependent rounding of the converged
     # solve, ~1e-13 of the effort); the implicit one is zero to rounding.
     build_r = sj.params_with(scenarios[0], ("weights.r",))
-    f_r = _effort(config, build_r)
+    f_r = _effort(sj.MPSP(), group, build_r)
     for j, scenario in enumerate(scenarios):
         base_j = jax.tree.map(lambda leaf, j=j: leaf[j], bases)
         r = jnp.array([scenario.r_weight])
@@ -75,11 +74,10 @@ def test_euler_map_and_gmpsp_gradients_match_finite_differences():
             "model.mu_km3_s2")
     x = jnp.array([base_value(scenario, k) for k in keys])
     base = scenario.params()
-    for config, n_keys in ((sj.SolveConfig(model="kepler", scheme="euler"), 5),
-                           (sj.SolveConfig(method="gmpsp", model="kepler"), 2)):
-        f = _effort(config, sj.params_with(scenario, keys[:n_keys]))
+    for solver, n_keys in ((sj.MPSP(scheme="euler"), 5), (sj.GMPSP(), 2)):
+        f = _effort(solver, "kepler", sj.params_with(scenario, keys[:n_keys]))
         check = sj.check_gradient(lambda x, f=f: f(x, base), x[:n_keys])
-        assert check.max_relative_error <= 1e-5, (config, check)
+        assert check.max_relative_error <= 1e-5, (solver, check)
 
 
 @pytest.mark.slow
@@ -88,39 +86,40 @@ def test_unrolled_gradient_equals_implicit_at_convergence():
     keys = ("chief.e", "deputy.initial.theta_deg", "deputy.final.rho_km", "transfer.tf_s")
     build = sj.params_with(scenario, keys)
     x = jnp.array([base_value(scenario, k) for k in keys])
-    config = sj.SolveConfig(model="kepler")
 
-    def effort(x, mode, iterations=None):
-        return sj.differentiable_solve(build(x), config, mode=mode, iterations=iterations,
-                                       truth=False).effort
+    def effort(x):
+        return sj.solve(build(x), sj.MPSP(), model="kepler", verify=False).effort
 
     def unrolled(x):
-        sol = sj.differentiable_solve(build(x), config, mode="unrolled", iterations=6,
-                                      truth=False)
-        return sol.effort, sol.status
+        sol = sj.solve(build(x), sj.MPSP(), model="kepler", verify=False,
+                       adjoint=sj.UnrolledAdjoint(iterations=6))
+        return sol.effort, (sol.status, sol.iterations)
 
-    implicit = jax.jit(jax.grad(lambda x: effort(x, "implicit")))(x)
-    (_, status), grad = jax.jit(jax.value_and_grad(unrolled, has_aux=True))(x)
-    assert int(status) == sj.Status.CONVERGED  # 6 updates: converged (the solve takes 4)
+    implicit = jax.jit(jax.grad(effort))(x)
+    (_, (status, iterations)), grad = jax.jit(jax.value_and_grad(unrolled, has_aux=True))(x)
+    # the unrolled driver stops on the solve's own rules: converged after the solve's 4
+    # updates, the remaining scan steps frozen
+    reference = sj.solve(build(x), sj.MPSP(), model="kepler", verify=False)
+    assert int(status) == sj.Status.CONVERGED and int(iterations) == int(reference.iterations)
     np.testing.assert_allclose(grad, implicit, rtol=1e-7)
 
 
 def test_non_converged_gradient_is_nan_with_status():
     scenario = sj.PRESETS["thesis-mpsp-ecc"]
     build = sj.params_with(scenario, ("chief.e",))
-    config = sj.SolveConfig(model="kepler", max_iter=1)
+    solver = sj.MPSP(max_iter=1)
     x = jnp.array([scenario.chief.e])
 
     def out(x):
-        sol = sj.differentiable_solve(build(x), config, truth=False)
+        sol = sj.solve(build(x), solver, model="kepler", verify=False)
         return sol.effort, sol.status
 
     (value, status), grad = jax.jit(jax.value_and_grad(out, has_aux=True))(x)
     assert int(status) == sj.Status.MAX_ITERATIONS and np.isfinite(value)
     assert np.all(np.isnan(grad))
     with pytest.raises(Exception, match="did not converge"):
-        jax.block_until_ready(jax.jit(lambda x: sj.differentiable_solve(
-            build(x), config, truth=False, throw=True).effort)(x))
+        jax.block_until_ready(jax.jit(lambda x: sj.solve(
+            build(x), solver, model="kepler", verify=False, throw=True).effort)(x))
 
 
 @pytest.mark.parametrize("name", ["hcw", "kepler", "j2", "truth"])
@@ -169,7 +168,7 @@ def test_grad_cli_rejects_bad_keys_before_compute(capsys):
 def test_optax_phase_design_lands_on_the_grid_optimum():
     """Adam on θ_f (implicit gradients, two eccentricities at once) against a brute-force
     10° grid of the same Δv objective: within the grid's resolution, and no worse."""
-    from sff_jax._design import grid_final_phase, optimise_final_phase
+    from sff_jax._experiments.design import grid_final_phase, optimise_final_phase
 
     base = sj.PRESETS["thesis-mpsp-ecc"]
     scenarios = [base.replace(chief=dataclasses.replace(base.chief, a_km=15000.0, e=e))

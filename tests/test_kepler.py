@@ -7,7 +7,7 @@ import pytest
 import reference
 
 import sff_jax as sj
-from sff_jax._kepler import hill_rotation_from_rv, keplerian_hill_rotation, true_to_mean
+from sff_jax._dynamics.kepler import hill_rotation_from_rv, keplerian_hill_rotation, true_to_mean
 
 ECCENTRICITIES = [0.0, 1e-6, 0.15, 0.5, 0.9, 0.99]
 

@@ -1,6 +1,8 @@
 """The fast paths of the solvers against plain code: the batch-last MPSP update, the unrolled
 Runge–Kutta step, the fixed-step G-MPSP, and the XLA:CPU flag set at import."""
 
+import dataclasses
+
 import diffrax
 import jax
 import jax.numpy as jnp
@@ -8,12 +10,13 @@ import numpy as np
 import pytest
 
 import sff_jax as sj
-from sff_jax import _batch_last, _hill_kernel
-from sff_jax._gmpsp import solve_gmpsp
-from sff_jax._mpsp import solve_mpsp
-from sff_jax._rk import TABLEAUX, rk_step, stage_nodes
-from sff_jax._static_programming import IterationOptions, closed_form_update, iterate
-from sff_jax._xla_flags import SMALL_LOOP_OPTION, VECTOR_WIDTH_FLAG, configure_xla_flags
+from sff_jax._dynamics.rk import TABLEAUX, rk_step, stage_nodes
+from sff_jax._runtime.xla_flags import SMALL_LOOP_OPTION, VECTOR_WIDTH_FLAG, configure_xla_flags
+from sff_jax._static_programming import batch_last as _batch_last
+from sff_jax._static_programming import hill_kernel as _hill_kernel
+from sff_jax._static_programming.gmpsp import solve_gmpsp
+from sff_jax._static_programming.iteration import IterationOptions, closed_form_update, iterate
+from sff_jax._static_programming.mpsp import solve_mpsp
 
 
 def _batch(n_scenarios, tf_s=300.0):
@@ -193,3 +196,23 @@ def test_batch_last_gmpsp_equals_plain_vmap_with_padding(monkeypatch):
     scale = float(jnp.max(jnp.abs(plain.controls)))
     np.testing.assert_allclose(fast.controls, plain.controls, rtol=0, atol=1e-12 * scale)
     np.testing.assert_allclose(fast.effort, plain.effort, rtol=1e-12)
+
+
+# The batch-last paths nothing above covers, each against the one-scenario reference (plain
+# vmap of the one-scenario code, `batch_last=False`) through the public entry point: MPSP's
+# batch-last iteration on the 12-state truth model (the default sweep path) and on the J2
+# model (the dense kernel: J2 is not a second-order Hill model), and G-MPSP's generic chunk
+# update on j2 and truth. The kepler/hcw cases are the tests above.
+@pytest.mark.parametrize(("solver", "model"), [
+    (sj.MPSP(scheme="rk4"), "truth"), (sj.MPSP(scheme="euler"), "truth"),
+    (sj.MPSP(scheme="rk4"), "j2"), (sj.GMPSP(), "j2"), (sj.GMPSP(), "truth")],
+    ids=["mpsp-rk4-truth", "mpsp-euler-truth", "mpsp-rk4-j2", "gmpsp-j2", "gmpsp-truth"])
+def test_batch_last_paths_equal_the_reference(solver, model):
+    _, batch = _batch(2, tf_s=120.0)
+    plain_solver = dataclasses.replace(solver, batch_last=False)
+    fast = jax.vmap(lambda q: sj.solve(q, solver, model=model, verify=False))(batch)
+    plain = jax.vmap(lambda q: sj.solve(q, plain_solver, model=model, verify=False))(batch)
+    assert np.all(np.asarray(fast.status) == sj.Status.CONVERGED)
+    np.testing.assert_array_equal(fast.iterations, plain.iterations)
+    scale = float(jnp.max(jnp.abs(plain.controls)))
+    np.testing.assert_allclose(fast.controls, plain.controls, rtol=0, atol=1e-11 * scale)

@@ -10,13 +10,20 @@ import numpy as np
 import pytest
 
 import sff_jax as sj
-from sff_jax._cli import main
-from sff_jax._lqr_nn import default_settings, simulate_lqr_nn, solve_lqr_nn
-from sff_jax._nn_costate import closed_form_update
-from sff_jax._nn_lyapunov import lyapunov_check
-from sff_jax._relative_orbit import target_state
-from sff_jax._scenario import PlantOverride
-from sff_jax._sweep import SweepError, batch_solver, stack_params, sweep_table, table_scenarios
+from sff_jax._batch.sweep import (
+    SweepError,
+    batch_solver,
+    stack_params,
+    sweep_table,
+    table_scenarios,
+)
+from sff_jax._cli.main import main
+from sff_jax._control.lqr_nn.controller import default_settings, simulate_lqr_nn, solve_lqr_nn
+from sff_jax._control.lqr_nn.costate import closed_form_update
+from sff_jax._control.lqr_nn.lyapunov import lyapunov_check
+from sff_jax._scenario.relative_orbit import target_state
+from sff_jax._scenario.scenario import PlantOverride
+from sff_jax.experiments import chapter8_comparison
 
 
 def _position(err):
@@ -81,7 +88,7 @@ def chapter8():
     """Terminal errors of the chapter-8 comparison on both presets (truth plant)."""
     out = {}
     for name in ("thesis-lqrnn", "lqrnn-physical"):
-        r = sj.chapter8_comparison(sj.get_scenario(name))
+        r = chapter8_comparison(sj.get_scenario(name))
         out[name] = {
             "lqr": r["lqr"].terminal_error, "lqr_nn": r["lqr_nn"].terminal_error,
             "lqr_nominal": r["lqr_exact_model"].predicted_terminal_error,

@@ -7,9 +7,7 @@ import numpy as np
 import pytest
 
 import sff_jax as sj
-from sff_jax._gmpsp import solve_gmpsp
-from sff_jax._ipopt import solve_ipopt
-from sff_jax._mpsp import solve_mpsp
+from sff_jax._solve.ipopt import solve_ipopt
 
 
 def _own(name, a, e, rho_f, i=0.0, j2=False):
@@ -35,13 +33,13 @@ def _pos(v):
 def test_mpsp_rk4_equals_ipopt_optimum_and_reaches_target_on_truth(name):
     scenario = SCENARIOS[name]
     p = scenario.params()
-    mpsp = solve_mpsp(p, model="kepler", scheme="rk4")
+    mpsp = sj.solve(p, sj.MPSP(scheme="rk4"), model="kepler")
     ipopt = solve_ipopt(scenario, "kepler")
     assert ipopt.status == "Solve_Succeeded"
     assert int(mpsp.status) == sj.Status.CONVERGED
     assert abs(float(mpsp.effort) - ipopt.effort) <= 1e-6 * ipopt.effort
     # Optimised on the inertial model itself, the controls hit the target on the truth plant.
-    on_truth = solve_mpsp(p, model="truth", scheme="rk4")
+    on_truth = sj.solve(p, sj.MPSP(scheme="rk4"), model="truth")
     assert int(on_truth.status) == sj.Status.CONVERGED
     assert _pos(on_truth.terminal_error) <= 1e-6
     assert abs(float(on_truth.effort) - ipopt.effort) <= 1e-6 * ipopt.effort
@@ -50,8 +48,8 @@ def test_mpsp_rk4_equals_ipopt_optimum_and_reaches_target_on_truth(name):
 @pytest.mark.parametrize("name", ["thesis-mpsp-ecc", "thesis-mpsp-100km", "own-e040-rho80"])
 def test_gmpsp_equals_mpsp_rk4_and_converges_fast(name):
     p = SCENARIOS[name].params()
-    mpsp = solve_mpsp(p, model="truth", scheme="rk4")
-    gmpsp = solve_gmpsp(p, model="truth")
+    mpsp = sj.solve(p, sj.MPSP(scheme="rk4"), model="truth")
+    gmpsp = sj.solve(p, sj.GMPSP(), model="truth")
     assert int(gmpsp.status) == sj.Status.CONVERGED
     assert int(gmpsp.iterations) <= 10
     assert abs(float(gmpsp.effort) - float(mpsp.effort)) <= 1e-5 * float(mpsp.effort)
@@ -60,7 +58,7 @@ def test_gmpsp_equals_mpsp_rk4_and_converges_fast(name):
 
 def test_mpsp_euler_converges_in_its_own_model_and_reports_the_truth_error():
     p = SCENARIOS["thesis-mpsp-100km"].params()
-    euler = solve_mpsp(p, model="kepler", scheme="euler")
+    euler = sj.solve(p, sj.MPSP(scheme="euler"), model="kepler")
     assert int(euler.status) == sj.Status.CONVERGED
     assert _pos(euler.predicted_terminal_error) <= 1e-9  # its own model: met
     # The discretisation mismatch shows up on the truth plant (metres), and is reported as
@@ -81,14 +79,14 @@ J2_SCENARIOS = {
 @pytest.mark.parametrize("name", list(J2_SCENARIOS))
 def test_j2_transfers_on_the_inertial_model_reach_the_target(name):
     p = J2_SCENARIOS[name].params()
-    on_truth = solve_mpsp(p, model="truth")
+    on_truth = sj.solve(p, sj.MPSP(), model="truth")
     assert int(on_truth.status) == sj.Status.CONVERGED
     assert _pos(on_truth.terminal_error) <= 1e-6
-    g = solve_gmpsp(p, model="truth")
+    g = sj.solve(p, sj.GMPSP(), model="truth")
     assert int(g.status) == sj.Status.CONVERGED and _pos(g.terminal_error) <= 1e-6
     # The thesis' way, on the Hill-frame J2 model: converges there, misses on the truth plant
     # by the model-3 residual (reported, metres).
-    hill = solve_mpsp(p, model="j2")
+    hill = sj.solve(p, sj.MPSP(), model="j2")
     assert int(hill.status) == sj.Status.CONVERGED
     assert _pos(hill.predicted_terminal_error) <= 1e-9
     assert _pos(hill.terminal_error) > 1e-5
@@ -104,9 +102,9 @@ def test_batch_equals_single_solves_and_an_impossible_case_reports_its_status():
     scenarios.append(base.replace(final=sj.RelativeOrbit(1e7, 60.0, 0.0, 0.0, 1.5, 0.0)))
     params = [s.params() for s in scenarios]
     batch = jax.tree.map(lambda *v: jnp.stack(v), *params)
-    sols = jax.vmap(lambda q: solve_mpsp(q, model="kepler"))(batch)
+    sols = jax.vmap(lambda q: sj.solve(q, sj.MPSP(), model="kepler"))(batch)
     for k, q in enumerate(params[:-1]):
-        single = solve_mpsp(q, model="kepler")
+        single = sj.solve(q, sj.MPSP(), model="kepler")
         assert int(sols.status[k]) == sj.Status.CONVERGED
         np.testing.assert_allclose(sols.controls[k], single.controls, rtol=1e-9, atol=1e-15)
         assert float(sols.effort[k]) == pytest.approx(float(single.effort), rel=1e-12)
@@ -115,7 +113,7 @@ def test_batch_equals_single_solves_and_an_impossible_case_reports_its_status():
 
 def test_zero_guess_and_history():
     p = SCENARIOS["thesis-mpsp-circ"].params()
-    sol = solve_mpsp(p, model="kepler", guess="zero")
+    sol = sj.solve(p, sj.MPSP(), model="kepler", guess="zero")
     assert int(sol.status) == sj.Status.CONVERGED
     n = int(sol.iterations)
     dy = np.asarray(sol.history["dY_pos_km"])

@@ -11,9 +11,8 @@ import numpy as np
 import pytest
 
 import sff_jax as sj
-from sff_jax._cli import main
-from sff_jax._mpsp import solve_mpsp
-from sff_jax._sweep import SweepError, read_sweep, run_sweep, sweep_table, table_scenarios
+from sff_jax._batch.sweep import SweepError, read_sweep, run_sweep, sweep_table, table_scenarios
+from sff_jax._cli.main import main
 
 BASE = sj.get_scenario("thesis-mpsp-ecc").replace(tf_s=200.0)
 AXES = {"e": "0:0.3:2", "rho_f": "5:20:2", "theta0": "30"}
@@ -29,14 +28,15 @@ def test_sweep_rows_equal_single_solves(tmp_path):
     table, df = _sweep(tmp_path / "s")
     assert len(df) == 4 and len(glob.glob(str(tmp_path / "s" / "chunk-*.parquet"))) == 2
     for k, scenario in enumerate(table_scenarios(BASE, table)):
-        assert scenario.chief.e == df["e"][k] and scenario.final.rho_km == df["rho_f_km"][k]
+        assert scenario.chief.e == df["chief.e"][k]
+        assert scenario.final.rho_km == df["deputy.final.rho_km"][k]
         assert scenario.initial.theta_deg == 30.0
-        single = solve_mpsp(scenario.params(), model="kepler")
+        single = sj.solve(scenario.params(), sj.MPSP(), model="kepler")
         assert df["status"][k] == "converged" and df["iterations"][k] == int(single.iterations)
         assert df["effort"][k] == pytest.approx(float(single.effort), rel=1e-12)
-        assert df["delta_v_km_s"][k] == pytest.approx(float(single.delta_v), rel=1e-12)
+        assert df["delta_v"][k] == pytest.approx(float(single.delta_v), rel=1e-12)
         err = float(np.linalg.norm(np.asarray(single.terminal_error)[0::2]))
-        assert abs(df["terminal_error_km"][k] - err) <= 1e-12 and err <= 1e-9
+        assert abs(df["terminal_position_error"][k] - err) <= 1e-12 and err <= 1e-9
 
 
 def test_killed_then_resumed_sweep_equals_an_uninterrupted_one(tmp_path):
@@ -62,11 +62,12 @@ def test_monte_carlo_table_is_reproducible_from_its_seed():
     a = sweep_table({"e": "uniform(0,0.5)", "rho_f": "normal(50,5)"}, samples=100, seed=7)
     b = sweep_table({"e": "uniform(0,0.5)", "rho_f": "normal(50,5)"}, samples=100, seed=7)
     c = sweep_table({"e": "uniform(0,0.5)", "rho_f": "normal(50,5)"}, samples=100, seed=8)
-    np.testing.assert_array_equal(a["e"], b["e"])
-    assert not np.array_equal(a["e"], c["e"])
-    assert 0 <= a["e"].min() and a["e"].max() <= 0.5 and abs(a["rho_f_km"].mean() - 50) < 2
+    np.testing.assert_array_equal(a["chief.e"], b["chief.e"])
+    assert not np.array_equal(a["chief.e"], c["chief.e"])
+    assert 0 <= a["chief.e"].min() and a["chief.e"].max() <= 0.5
+    assert abs(a["deputy.final.rho_km"].mean() - 50) < 2
     both = sweep_table({"e": "0:0.1:3"}, j2="both")
-    assert both["j2"].tolist() == [False, True] * 3
+    assert both["model.j2"].tolist() == [False, True] * 3
 
 
 @pytest.mark.parametrize("argv, message", [
@@ -74,7 +75,7 @@ def test_monte_carlo_table_is_reproducible_from_its_seed():
     (["--e", "uniform(0,0.5)"], "needs --samples"),
     (["--e", "0:0.5:3", "--samples", "5"], "not a grid"),
     (["--rho-f", "normal(5,-1)", "--samples", "5"], "std > 0"),
-    (["--e", "0.1:1.2:2"], "scenario 1 (e=1.2)"),
+    (["--e", "0.1:1.2:2"], "scenario 1 (chief.e=1.2)"),
     (["--chunk", "0"], "--chunk: 0: must be >= 1"),
 ])
 def test_bad_sweep_specifications_fail_before_any_compute(tmp_path, capsys, argv, message):
@@ -94,7 +95,7 @@ def test_cli_sweep_json_summary_csv_and_existing_directory(tmp_path, capsys):
     assert main(argv) == 0
     record = json.loads(capsys.readouterr().out)
     assert record["summary"]["scenarios"] == 2 and record["summary"]["success_rate"] == 1.0
-    assert (out / "results.csv").read_text().startswith("scenario,e,")
+    assert (out / "results.csv").read_text().startswith("scenario,chief.e,")
     meta = json.loads((out / "metadata.json").read_text())
     assert meta["dtype"] == "float64" and meta["command_line"][:2] == ["sff-jax", "sweep"]
     assert main(argv) == 2 and "--resume" in capsys.readouterr().err
@@ -109,7 +110,7 @@ def _scenario_file(tmp_path):
 FOUR_DEVICES = """
 import sys, jax
 import sff_jax as sj
-from sff_jax._sweep import run_sweep, sweep_table
+from sff_jax._batch.sweep import run_sweep, sweep_table
 assert len(jax.devices()) == 4, jax.devices()
 base = sj.get_scenario("thesis-mpsp-ecc").replace(tf_s=200.0)
 run_sweep(base, sweep_table({"e": "0:0.3:3", "rho_f": "5:20:2"}), sys.argv[1], method="mpsp",
@@ -129,7 +130,8 @@ def test_forced_four_device_cpu_run_equals_one_device(tmp_path):
     assert (four["status"] == one["status"]).all()
     np.testing.assert_array_equal(four["iterations"], one["iterations"])
     np.testing.assert_allclose(four["effort"], one["effort"], rtol=1e-11)
-    np.testing.assert_allclose(four["terminal_error_km"], one["terminal_error_km"], atol=1e-11)
+    np.testing.assert_allclose(four["terminal_position_error"], one["terminal_position_error"],
+                               atol=1e-11)
 
 
 @pytest.mark.slow
@@ -142,14 +144,34 @@ def test_bench_json_has_the_documented_fields(capsys):
     assert report["dtype"] == "float64" and len(report["results"]) == 4
     for row in report["results"]:
         for key in ("method", "batch", "N", "compile_s", "iteration_s_median", "solve_s_median",
-                    "iterations", "effort", "terminal_error_max"):
+                    "iterations", "effort", "terminal_position_error_max"):
             assert key in row
         assert row["solve_s_median"] > 0
         if row["method"] in ("mpsp", "gmpsp"):
             # The per-iteration time is a slope between two timings: at N = 200 on a loaded
             # machine it can be lost in the noise, and is then reported as null, not <= 0.
             assert row["iteration_s_median"] is None or row["iteration_s_median"] > 0
-            assert row["terminal_error_max"] <= 1e-9
+            assert row["terminal_position_error_max"] <= 1e-9
     assert {(h["batch"], h["N"]) for h in report["gmpsp_over_mpsp"]} == {(1, 200), (1, 400)}
     assert any(s["method"] == "mpsp" for s in report["scaling"])
     assert main(["bench", "--batch", "0"]) == 2
+
+
+def test_axes_are_scenario_keys_and_the_short_flags_are_aliases():
+    by_key = sweep_table({"chief.e": "0:0.2:3", "deputy.final.rho_km": "5:20:2",
+                          "deputy.initial.m": "0.5", "weights.r": "1e8:1e9:2"})
+    by_alias = sweep_table({"e": "0:0.2:3", "rho_f": "5:20:2", "deputy.initial.m": "0.5",
+                            "weights.r": "1e8:1e9:2"})
+    assert list(by_key) == ["scenario", "chief.e", "deputy.initial.m", "deputy.final.rho_km",
+                            "weights.r"]
+    for column in by_key:
+        np.testing.assert_array_equal(by_key[column], by_alias[column])
+    scenarios = table_scenarios(BASE, by_key)
+    for k, s in enumerate(scenarios):
+        assert s.chief.e == by_key["chief.e"][k] and s.initial.m == 0.5
+        assert s.final.rho_km == by_key["deputy.final.rho_km"][k]
+        assert s.r_weight == by_key["weights.r"][k]
+    with pytest.raises(SweepError, match="unknown axis 'transfer.tf_s'"):
+        sweep_table({"transfer.tf_s": "100:200:2"})
+    with pytest.raises(SweepError, match="given twice"):
+        sweep_table({"e": "0:0.1:2", "chief.e": "0.2"})

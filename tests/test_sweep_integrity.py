@@ -14,8 +14,8 @@ import pandas as pd
 import pytest
 
 import sff_jax as sj
-from sff_jax._cli import EXIT_BAD_INPUT, EXIT_NOT_CONVERGED, EXIT_OK, main
-from sff_jax._sweep import SweepError, read_sweep, run_sweep, summary, sweep_table
+from sff_jax._batch.sweep import SweepError, read_sweep, run_sweep, summary, sweep_table
+from sff_jax._cli.main import EXIT_BAD_INPUT, EXIT_NOT_CONVERGED, EXIT_OK, main
 
 BASE = sj.get_scenario("thesis-mpsp-ecc").replace(tf_s=100.0, dt_s=1.0)
 AXES = {"e": "0:0.1:5"}
@@ -52,7 +52,7 @@ def test_resume_refuses_a_directory_of_another_sweep(whole, changes, difference)
 
 
 def test_resume_refuses_another_sff_jax_version(whole, monkeypatch):
-    import sff_jax._sweep_dir as sweep_dir
+    import sff_jax._batch.sweep_dir as sweep_dir
 
     real = sweep_dir._package_version
     monkeypatch.setattr(sweep_dir, "_package_version",
@@ -96,7 +96,7 @@ def test_a_new_sweep_never_reuses_stale_chunks(whole, tmp_path):
 
 HOLD_LOCK = """
 import sys, time
-from sff_jax._sweep_dir import DirectoryLock
+from sff_jax._batch.sweep_dir import DirectoryLock
 lock = DirectoryLock(sys.argv[1]).acquire()
 print("locked", flush=True)
 time.sleep(600)
@@ -175,7 +175,7 @@ def test_damaged_metadata_is_refused_naming_the_file(tmp_path, capsys):
 
 
 def test_a_failed_start_leaves_no_directory(tmp_path, monkeypatch):
-    import sff_jax._sweep as sweep
+    import sff_jax._batch.sweep as sweep
 
     def broken(*args, **kwargs):
         raise RuntimeError("out of memory while setting up")
@@ -201,7 +201,7 @@ def test_summary_quantiles_leave_out_rows_that_did_not_converge():
     df = pd.DataFrame({
         "converged": [True, True, True, False],
         "rho_error_pct": [1e-12, 2e-12, 3e-12, -48.0], "effort": [1.0, 2.0, 3.0, 1e9],
-        "delta_v_km_s": [0.1, 0.2, 0.3, 99.0], "terminal_error_km": [1e-13, 2e-13, 3e-13, 9.0],
+        "delta_v": [0.1, 0.2, 0.3, 99.0], "terminal_position_error": [1e-13, 2e-13, 3e-13, 9.0],
     })
     stats = summary(df)
     assert stats["left_out"] == 1 and stats["converged"] == 3
@@ -221,7 +221,8 @@ def test_sweep_exit_status_and_rendezvous_rows(tmp_path, capsys):
     assert stats["converged"] == 2 and stats["left_out"] == 0
     assert stats["rho_error_pct"]["count"] == 1  # %ρ_e is undefined for the rendezvous row
     df = read_sweep(str(tmp_path / "ok"))
-    assert np.isnan(df["rho_error_pct"][0]) and df["predicted_terminal_error_km"].max() <= 1e-9
+    assert np.isnan(df["rho_error_pct"][0])
+    assert df["predicted_terminal_position_error"].max() <= 1e-9
     assert main([*argv[:-1], "--out", str(tmp_path / "cut"), "--max-iter", "1"]) == \
         EXIT_NOT_CONVERGED
     out = capsys.readouterr().out

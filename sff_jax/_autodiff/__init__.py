@@ -1,0 +1,3 @@
+"""Differentiating solves: implicit (KKT) and unrolled adjoints, finite-difference checks, gradient
+reports.
+"""

@@ -1,0 +1,1 @@
+"""Many scenarios at once: sweeps, their directories, plots, and the benchmark."""

@@ -1,0 +1,563 @@
+"""Batch sweeps: a table of scenarios (grid or Monte Carlo over scenario axes) solved chunk by
+chunk with one compiled, vmapped call per chunk, written to disk as it goes.
+
+Output (a directory): `metadata.json` (versions, device, dtype, command line, seed, axes,
+base scenario, chunk size, and the sweep's identity) and one Parquet file per chunk,
+`chunk-00000.parquet`, …, each written to a temporary name and renamed, so a killed sweep
+loses at most the chunk in flight and `resume=True` solves only the missing chunks. Parquet
+because it is columnar, typed and compressed, keeps float64 exactly, and pandas, polars
+(`pl.read_parquet(f"{DIR}/chunk-*.parquet")`) and pyarrow read the chunk files; `read_sweep`
+returns them as one pandas DataFrame sorted by scenario index.
+
+Chunks have a fixed size: the last one is padded with copies of its last scenario (the padded
+rows are dropped), so every chunk runs the same compiled function. With several devices each
+chunk is laid out over a 1-D mesh of all of them (`NamedSharding`, batch axis split) and the
+chunk size is rounded up to a multiple of the device count. A chunk is never larger than the
+sweep (a `--chunk` beyond the row count is cut to it, rounded up to the device count).
+
+The output directory's rules (identity checked on resume, no reuse of another sweep's files, one
+writer, damaged chunks recomputed) are `sff_jax._batch.sweep_dir`'s.
+"""
+
+import contextlib
+import dataclasses
+import hashlib
+import itertools
+import json
+import math
+import os
+import re
+import sys
+import time
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from sff_jax._batch.sweep_dir import (
+    IDENTITY_KEY,
+    METADATA,
+    DirectoryLock,
+    SweepError,
+    check_chunk,
+    chunk_files,
+    chunk_path,
+    identity_digest,
+    prepare_directory,
+    sweep_identity,
+    warn,
+)
+from sff_jax._common.status import Status
+from sff_jax._runtime.environment import environment
+from sff_jax._runtime.resources import HOST_BYTES_PER_ROW, check_fits, solve_bytes
+from sff_jax._scenario.scenario import PlantOverride, Scenario, ScenarioError
+from sff_jax._solve.solution import Solution
+from sff_jax._solve.solvers import solve
+from sff_jax._solve.timed import METHODS, default_model
+from sff_jax._static_programming.iteration import IterationOptions
+
+
+@dataclasses.dataclass(frozen=True)
+class AxisSpec:
+    """One sweep axis: the scenario-file key that names it everywhere (the `--axis` key and the
+    Parquet column), its unit, and the `Scenario` attribute it sets (`section`: chief, initial,
+    final, plant, or None for a top-level field)."""
+
+    key: str
+    unit: str
+    section: str | None
+    field: str
+
+    @property
+    def column(self) -> str:
+        return self.key
+
+
+_ORBIT_UNITS = {"rho_km": "km", "theta_deg": "deg", "a_km": "km", "b_km": "km", "m": "",
+                "n": ""}
+AXES: dict[str, AxisSpec] = {a.key: a for a in (
+    *(AxisSpec(f"chief.{f}", u, "chief", f) for f, u in (
+        ("a_km", "km"), ("e", ""), ("i_deg", "deg"), ("raan_deg", "deg"), ("argp_deg", "deg"),
+        ("nu0_deg", "deg"))),
+    *(AxisSpec(f"deputy.initial.{f}", u, "initial", f) for f, u in _ORBIT_UNITS.items()),
+    *(AxisSpec(f"deputy.final.{f}", u, "final", f) for f, u in _ORBIT_UNITS.items()),
+    AxisSpec("plant.a_km", "km", "plant", "a_km"),
+    AxisSpec("plant.e", "", "plant", "e"),
+    AxisSpec("weights.q", "", None, "q_weight"),
+    AxisSpec("weights.r", "", None, "r_weight"),
+    AxisSpec("model.mu_km3_s2", "km3/s2", None, "mu_km3_s2"),
+)}
+"""Every numeric scenario-file key a sweep can vary (`--axis KEY=SPEC`): the chief's elements,
+both relative orbits, the real plant's chief a and e (the `[plant]` section: model
+uncertainty, chapter 8), the weights and μ. (`transfer.*` would change the grid size N, which
+one compiled sweep cannot; J2 on/off is `--j2`.)"""
+
+AXIS_ALIASES = {"e": "chief.e", "rho_f": "deputy.final.rho_km",
+                "theta0": "deputy.initial.theta_deg", "a_km": "chief.a_km",
+                "i_deg": "chief.i_deg", "theta_f": "deputy.final.theta_deg",
+                "plant_a": "plant.a_km", "plant_e": "plant.e"}
+"""The short CLI flags (`--e`, `--rho-f`, …) and the keys they stand for."""
+J2_COLUMN = "model.j2"
+
+
+def axis_key(name: str) -> str:
+    """The scenario key of an axis given by key or by its short alias."""
+    key = AXIS_ALIASES.get(name, name)
+    if key not in AXES:
+        raise SweepError(f"unknown axis {name!r}: axes are the scenario keys "
+                         f"{', '.join(AXES)} (aliases {', '.join(AXIS_ALIASES)})")
+    return key
+
+
+_NUM = r"[-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?"
+_GRID = re.compile(rf"^\s*({_NUM})\s*:\s*({_NUM})\s*:\s*(\d+)\s*$")
+_DIST = re.compile(rf"^\s*(uniform|normal)\s*\(\s*({_NUM})\s*,\s*({_NUM})\s*\)\s*$")
+_VALUE = re.compile(rf"^\s*({_NUM})\s*$")
+J2_CHOICES = ("on", "off", "both")
+
+
+def parse_axis(name: str, spec: str, samples: int | None, rng: np.random.Generator):
+    """The values of axis `name` (a scenario key, or a short alias as the CLI flag gave it)
+    from `spec`: a grid `START:STOP:COUNT` (inclusive), one value, or (with `samples`)
+    `uniform(lo,hi)` / `normal(mean,std)` drawn from `rng`. Errors name the flag as given."""
+    flag = f"--{name.replace('_', '-')}" if name in AXIS_ALIASES else f"--axis {name}"
+    if m := _GRID.match(spec):
+        if samples is not None:
+            raise SweepError(f"{flag} {spec}: with --samples give a distribution such as "
+                             "uniform(0,0.5) or one value, not a grid")
+        start, stop, count = float(m[1]), float(m[2]), int(m[3])
+        if not (math.isfinite(start) and math.isfinite(stop)):
+            raise SweepError(f"{flag} {spec}: START and STOP must be finite numbers")
+        if count < 1:
+            raise SweepError(f"{flag} {spec}: COUNT must be >= 1")
+        _check_rows(count, f"{flag} {spec}")
+        if count == 1 and start != stop:
+            raise SweepError(f"{flag} {spec}: one point needs START = STOP")
+        return np.linspace(start, stop, count)
+    if m := _DIST.match(spec):
+        if samples is None:
+            raise SweepError(f"{flag} {spec}: a distribution needs --samples S")
+        kind, p1, p2 = m[1], float(m[2]), float(m[3])
+        if not (math.isfinite(p1) and math.isfinite(p2)):
+            raise SweepError(f"{flag} {spec}: the parameters must be finite numbers")
+        if kind == "uniform":
+            if not p1 < p2:
+                raise SweepError(f"{flag} {spec}: uniform(lo,hi) needs lo < hi")
+            return rng.uniform(p1, p2, samples)
+        if not p2 > 0:
+            raise SweepError(f"{flag} {spec}: normal(mean,std) needs std > 0")
+        return rng.normal(p1, p2, samples)
+    if m := _VALUE.match(spec):
+        return np.array([float(m[1])])
+    raise SweepError(f"{flag} {spec!r}: expected START:STOP:COUNT (e.g. 0:0.5:11), one value, "
+                     "uniform(lo,hi) or normal(mean,std)")
+
+
+def _check_rows(n_rows: int, what: str) -> None:
+    """Raise `ResourceError` when `n_rows` sweep rows cannot fit in host memory."""
+    check_fits(f"{what}: {n_rows} rows", n_rows * HOST_BYTES_PER_ROW,
+               "fewer rows; a sweep keeps every row on the host", plural=True)
+
+
+def check_sweep_size(n_rows: int, chunk: int, method: str, n_steps: int) -> None:
+    """Raise `ResourceError` when a sweep's rows (host) and chunk (one compiled call) cannot
+    fit in memory."""
+    check_fits(f"a sweep of {n_rows} rows with --chunk {chunk} at N = {n_steps}",
+               n_rows * HOST_BYTES_PER_ROW + solve_bytes(method, n_steps, chunk),
+               "use a smaller --chunk, fewer rows or fewer steps")
+
+
+def sweep_table(axes: dict[str, str], *, j2: str | None = None, samples: int | None = None,
+                seed: int = 0) -> dict[str, np.ndarray]:
+    """The sweep's input columns (one row per scenario). Grids combine as a full product; with
+    `samples`, distribution axes are drawn together (S rows, axes in `AXES` order, from
+    `seed`) and single values are held. `axes` maps scenario keys (or their short aliases) to
+    specs; the columns are the keys. `j2`: "on", "off" or "both" (doubles the rows)."""
+    keyed, given = {}, {}
+    for name, spec in axes.items():
+        key = axis_key(name)
+        if key in keyed:
+            raise SweepError(f"axis {key} given twice")
+        keyed[key], given[key] = spec, name
+    axes = keyed
+    if samples is not None and samples < 1:
+        raise SweepError(f"--samples {samples}: must be >= 1")
+    if samples is not None:
+        _check_rows(samples, f"--samples {samples}")
+    if j2 is not None and j2 not in J2_CHOICES:
+        raise SweepError(f"--j2 {j2}: choose one of {', '.join(J2_CHOICES)}")
+    if isinstance(seed, bool) or not isinstance(seed, int | np.integer) or seed < 0:
+        raise SweepError(f"--seed {seed}: must be an integer >= 0")
+    rng = np.random.default_rng(seed)
+    values = {name: parse_axis(given[name], axes[name], samples, rng)
+              for name in AXES if name in axes}
+    names = list(values)
+    j2_factor = 2 if j2 == "both" else 1
+    _check_rows((samples if samples is not None else math.prod(v.size for v in values.values()))
+                * j2_factor, "the sweep table (the product of the grid axes)")
+    if samples is not None:
+        rows = [{n: float(values[n][k if values[n].size > 1 else 0]) for n in names}
+                for k in range(samples)]
+    else:
+        rows = [dict(zip(names, combo, strict=True))
+                for combo in itertools.product(*(values[n].tolist() for n in names))]
+    j2_values = {"on": [True], "off": [False], "both": [False, True]}.get(j2, [None])
+    table = {AXES[n].column: np.array([r[n] for r in rows for _ in j2_values], dtype=np.float64)
+             for n in names}
+    if j2 is not None:
+        table[J2_COLUMN] = np.array([v for _ in rows for v in j2_values], dtype=bool)
+    n_rows = len(rows) * len(j2_values)
+    table = {"scenario": np.arange(n_rows, dtype=np.int64), **table}
+    return table
+
+
+def table_scenarios(base: Scenario, table: dict[str, np.ndarray]) -> list[Scenario]:
+    """The validated scenario of every row; a row the scenario rules refuse is reported with
+    its index and values."""
+    by_column = {a.column: a for a in AXES.values()}
+    out = []
+    for k in range(table["scenario"].size):
+        changes: dict[str, dict] = {}
+        for column, values in table.items():
+            if column in by_column:
+                axis = by_column[column]
+                changes.setdefault(axis.section, {})[axis.field] = float(values[k])
+        top = {section: dataclasses.replace(getattr(base, section) or PlantOverride(), **fields)
+               for section, fields in changes.items() if section is not None}
+        top.update(changes.get(None, {}))
+        if J2_COLUMN in table:  # J2 on/off is the world's: the design model's and the plant's
+            top["j2"] = bool(table[J2_COLUMN][k])
+            if base.plant is not None or "plant" in top:
+                top["plant"] = dataclasses.replace(top.get("plant", base.plant),
+                                                   j2=bool(table[J2_COLUMN][k]))
+        try:  # all of a row's changes at once: validated as one scenario
+            s = base.replace(**top)
+        except ScenarioError as err:
+            where = ", ".join(f"{c}={table[c][k]:g}" for c in table if c != "scenario")
+            raise SweepError(f"scenario {k} ({where}): {err}") from None
+        out.append(s)
+    return out
+
+
+def stack_params(scenarios: list[Scenario]):
+    """The scenarios' `ScenarioParams` stacked along a leading batch axis (all must share
+    `n_steps`, the static grid size)."""
+    steps = {s.n_steps for s in scenarios}
+    if len(steps) != 1:
+        raise SweepError(f"every scenario of a sweep needs the same number of steps, got "
+                         f"{sorted(steps)}")
+    params = [s.params() for s in scenarios]
+    return jax.tree.map(lambda *v: jnp.asarray(np.stack([np.asarray(x) for x in v])), *params)
+
+
+def batch_solver(method: str, base: Scenario, *, model: str | None = None,
+                 scheme: str | None = None, guess: str | None = None,
+                 max_iter: int | None = None, sdc: int | None = None,
+                 design: str | None = None, posing: str | None = None):
+    """`jit(vmap(solve))` of `method` with its options: one compiled function for every chunk
+    of the sweep (same chunk size and grid)."""
+    if method not in METHODS or not METHODS[method].jitted:
+        jax_methods = [m for m, s in METHODS.items() if s.jitted]
+        raise SweepError(f"--method {method}: a sweep runs one of {', '.join(jax_methods)}")
+    spec = METHODS[method]
+    options = {"model": model or default_model(method, base)}
+    for key, value in (("scheme", scheme), ("guess", guess), ("sdc", sdc), ("design", design),
+                       ("posing", posing)):
+        if value is not None:
+            if key not in spec.options:
+                raise SweepError(f"--{key} does not apply to {method}")
+            options[key] = value
+    if max_iter is not None:
+        if "options" not in spec.options:
+            raise SweepError(f"--max-iter does not apply to {method}")
+        options["options"] = IterationOptions(max_iter=int(max_iter))
+    fields = {k: v for k, v in options.items() if k not in ("model", "guess", "options")}
+    solver = spec.make(max_iter=max_iter, **fields)
+    model, guess = options["model"], options.get("guess") or "lqr"
+    return jax.jit(_over_devices(jax.vmap(
+        lambda p: solve(p, solver, model=model, guess=guess)))), options
+
+
+def _mesh() -> jax.sharding.Mesh:
+    return jax.sharding.Mesh(np.array(jax.devices()), ("batch",))
+
+
+def _over_devices(batched):
+    """With several devices, run `batched` on each device's slice of the batch independently
+    (`shard_map` over the 1-D mesh: no cross-device traffic, each device's iteration loops
+    stop on their own), rather than leaving the partitioning of the solver to GSPMD.
+    `check_vma=False`: the solver has no collectives, and diffrax's loops do not carry the
+    varying-axis types."""
+    if len(jax.devices()) == 1:
+        return batched
+    spec = jax.sharding.PartitionSpec("batch")
+    return jax.shard_map(batched, mesh=_mesh(), in_specs=spec, out_specs=spec, check_vma=False)
+
+
+RESULT_COLUMNS = ("status", "converged", "iterations", "terminal_position_error",
+                  "terminal_velocity_error", "predicted_terminal_position_error",
+                  "rho_error_pct", "effort", "delta_v")
+"""The result columns every sweep row has (methods add their extras): the names and per-row
+shapes of the `Solution` attributes (km, km/s, %, km²/s³, km/s)."""
+
+
+def solution_columns(sol: Solution) -> dict[str, np.ndarray]:
+    """The per-scenario result columns of a batched `Solution`."""
+    status = np.asarray(sol.status)
+    return {
+        "status": np.array([Status(int(s)).label for s in status]),
+        "converged": status == Status.CONVERGED,
+        "iterations": np.asarray(sol.iterations).astype(np.int64),
+        "terminal_position_error": np.asarray(sol.terminal_position_error),
+        "terminal_velocity_error": np.asarray(sol.terminal_velocity_error),
+        "predicted_terminal_position_error": np.asarray(sol.predicted_terminal_position_error),
+        "rho_error_pct": np.asarray(sol.rho_error_pct),
+        "effort": np.asarray(sol.effort),
+        "delta_v": np.asarray(sol.delta_v),
+        # method extras, one value per scenario (CARE residuals, settling time, the LQR + NN
+        # identified-disturbance error, ...)
+        **{key: np.asarray(v) for key, v in sol.info.items() if np.ndim(v) == 1},
+    }
+
+
+def _pad(tree, size: int):
+    """Pad the leading axis of every leaf to `size` with copies of the last entry."""
+    def pad(a):
+        extra = size - a.shape[0]
+        return a if extra == 0 else jnp.concatenate([a, jnp.repeat(a[-1:], extra, axis=0)])
+    return jax.tree.map(pad, tree)
+
+
+def _device_layout(tree):
+    """Lay the batch axis over all devices (1-D mesh) when there are several."""
+    if len(jax.devices()) == 1:
+        return tree
+    sharding = jax.sharding.NamedSharding(_mesh(), jax.sharding.PartitionSpec("batch"))
+    return jax.device_put(tree, sharding)
+
+
+def _write_parquet(path: str, columns: dict[str, np.ndarray], identity: str) -> None:
+    """Write a chunk (to a temporary name, then renamed), tagged with its sweep's identity
+    digest in the Parquet schema metadata."""
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    tmp = path + ".tmp"
+    table = pa.table(columns).replace_schema_metadata({IDENTITY_KEY: identity})
+    pq.write_table(table, tmp)
+    os.replace(tmp, path)
+
+
+def table_digest(table: dict[str, np.ndarray]) -> str:
+    """A fingerprint of the input table, so `--resume` refuses a directory of another sweep."""
+    h = hashlib.sha256()
+    for key in sorted(table):
+        h.update(key.encode())
+        h.update(np.ascontiguousarray(table[key]).tobytes())
+    return h.hexdigest()[:16]
+
+
+class Progress:
+    """A one-line progress bar on stderr: scenarios done, scenarios/s, ETA."""
+
+    def __init__(self, total: int, stream=sys.stderr, enabled: bool = True):
+        self.total, self.stream, self.enabled = total, stream, enabled
+        self.t0 = time.perf_counter()
+        self.done_at_start = None
+
+    def update(self, done: int) -> None:
+        if not self.enabled:
+            return
+        if self.done_at_start is None:
+            self.done_at_start, self.t0 = done, time.perf_counter()
+            return
+        elapsed = time.perf_counter() - self.t0
+        rate = (done - self.done_at_start) / elapsed if elapsed > 0 else float("nan")
+        eta = (self.total - done) / rate if rate > 0 else float("nan")
+        width = 30
+        filled = int(width * done / max(self.total, 1))
+        bar = "#" * filled + "-" * (width - filled)
+        eta_s = "--" if not math.isfinite(eta) else f"{int(eta // 60)}m{int(eta % 60):02d}s"
+        self.stream.write(f"\r[{bar}] {done}/{self.total} scenarios  {rate:8.1f} scen/s  "
+                          f"ETA {eta_s}  ")
+        self.stream.flush()
+
+    def close(self) -> None:
+        if self.enabled:
+            self.stream.write("\n")
+            self.stream.flush()
+
+
+def _options_record(options: dict) -> dict:
+    return {k: (v if isinstance(v, str | int | float) else repr(v)) for k, v in options.items()}
+
+
+def _chunk_rows(i: int, chunk: int, n_rows: int) -> slice:
+    return slice(i * chunk, min((i + 1) * chunk, n_rows))
+
+
+def _undo_start(out_dir: str, created: bool) -> None:
+    """Remove what a sweep that failed before writing any chunk wrote (its metadata, and the
+    directory if it created it), so that it does not block the corrected rerun."""
+    for name in (METADATA, METADATA + ".tmp"):
+        with contextlib.suppress(FileNotFoundError):
+            os.remove(os.path.join(out_dir, name))
+    if created:
+        with contextlib.suppress(OSError):
+            os.rmdir(out_dir)  # only if nothing else is in it
+
+
+def run_sweep(base: Scenario, table: dict[str, np.ndarray], out_dir: str, *, method: str,
+              chunk: int = 256, resume: bool = False, metadata: dict | None = None,
+              progress: bool = True, **solver_options) -> dict:
+    """Solve every row of `table` (from `sweep_table`) and write the results to `out_dir`.
+
+    Returns the metadata record (also written as `metadata.json`). Each process of a
+    multi-host run (`jax.distributed.initialize`) solves the chunks i with
+    i mod process_count = process_index and writes its own chunk files.
+
+    Everything is checked before any compute: every row's scenario, the solver options, the
+    memory a chunk needs (`sff_jax._runtime.resources`), and the directory
+    (`sff_jax._batch.sweep_dir`: a
+    new sweep never reuses files of another, a resume only continues the same sweep, one
+    writer per process index, damaged chunks recomputed). A sweep that fails before writing
+    any chunk removes the directory it created.
+    """
+    if isinstance(chunk, bool) or not isinstance(chunk, int | np.integer) or chunk < 1:
+        raise SweepError(f"--chunk {chunk}: must be an integer >= 1")
+    n_dev = len(jax.devices())
+    n_rows = table["scenario"].size
+    # No chunk larger than the sweep (it would only solve padding), a multiple of the devices.
+    chunk = -(-min(int(chunk), max(n_rows, 1)) // n_dev) * n_dev
+    check_sweep_size(n_rows, chunk, method, base.n_steps)
+    scenarios = table_scenarios(base, table)  # validates every row before any compute
+    solver, options = batch_solver(method, base, **solver_options)
+    n_chunks = -(-n_rows // chunk)
+    digest = table_digest(table)
+    options_record = _options_record(options)
+    inputs = {k: (metadata or {}).get(k) for k in ("axes", "seed", "samples", "j2")}
+    identity = sweep_identity(base, method, options_record, digest, chunk, inputs)
+    tag = identity_digest(identity)
+    created = prepare_directory(out_dir, identity, resume=resume)
+    meta_path = os.path.join(out_dir, METADATA)
+    fresh = not os.path.exists(meta_path)
+    try:
+        lock = DirectoryLock(out_dir, jax.process_index()).acquire()
+    except SweepError:
+        if created:
+            _undo_start(out_dir, created)
+        raise
+    written = 0
+    try:
+        record = {
+            **(metadata or {}), "method": method, "options": options_record,
+            "base_scenario": base.summary(), "rows": n_rows, "chunk": chunk,
+            "chunks": n_chunks, "table_digest": digest, "columns": list(table),
+            "identity": identity, **environment(), "process_index": jax.process_index(),
+            "process_count": jax.process_count(),
+        }
+        if jax.process_index() == 0:
+            with open(meta_path + ".tmp", "w", encoding="utf-8") as f:
+                json.dump(record, f, indent=2)
+            os.replace(meta_path + ".tmp", meta_path)
+        present = chunk_files(out_dir)
+        foreign = sorted(i for i in present if i >= n_chunks)
+        if foreign:
+            raise SweepError(f"--resume: {present[foreign[0]]} is not a chunk of this sweep "
+                             f"(it has {n_chunks} chunks); remove it")
+        mine = [i for i in range(n_chunks) if i % jax.process_count() == jax.process_index()]
+        todo = []
+        for i in mine:
+            path = chunk_path(out_dir, i)
+            with contextlib.suppress(FileNotFoundError):
+                os.remove(path + ".tmp")  # a write cut short by a kill
+            if i not in present:
+                todo.append(i)
+                continue
+            rows = _chunk_rows(i, chunk, n_rows)
+            problem = check_chunk(path, {k: v[rows] for k, v in table.items()},
+                                  RESULT_COLUMNS, tag)
+            if problem is not None:
+                warn(f"{path} is damaged ({problem}): recomputing it")
+                os.remove(path)
+                todo.append(i)
+        sizes = {i: _chunk_rows(i, chunk, n_rows).stop - i * chunk for i in mine}
+        bar = Progress(sum(sizes.values()), enabled=progress)
+        done = sum(n for i, n in sizes.items() if i not in todo)
+        bar.update(done)
+        for i in todo:
+            rows = _chunk_rows(i, chunk, n_rows)
+            params = _device_layout(_pad(stack_params(scenarios[rows]), chunk))
+            sol = jax.block_until_ready(solver(params))
+            n = rows.stop - rows.start  # the padded rows are dropped
+            columns = ({k: v[rows] for k, v in table.items()}
+                       | {k: v[:n] for k, v in solution_columns(sol).items()})
+            _write_parquet(chunk_path(out_dir, i), columns, tag)
+            written += 1
+            done += n
+            bar.update(done)
+        bar.close()
+    except BaseException:
+        if fresh and written == 0 and not chunk_files(out_dir):
+            lock.release()
+            _undo_start(out_dir, created)
+        raise
+    finally:
+        lock.release()
+    return record
+
+
+def read_sweep(out_dir: str):
+    """All chunk files of a sweep as one pandas DataFrame, sorted by scenario index. A chunk
+    that cannot be read is a `SweepError` naming the file."""
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    if not os.path.isdir(out_dir):
+        raise SweepError(f"{out_dir}: no such directory")
+    files = [path for _, path in sorted(chunk_files(out_dir).items())]
+    if not files:
+        raise SweepError(f"{out_dir}: no sweep results (chunk-*.parquet)")
+    tables = []
+    for path in files:
+        try:
+            tables.append(pq.read_table(path))
+        except Exception as err:  # pyarrow raises several types for a damaged file
+            raise SweepError(f"{path} is damaged ({type(err).__name__}); rerun the sweep with "
+                             "--resume to recompute it") from None
+    try:
+        df = pa.concat_tables(tables).to_pandas()
+    except pa.ArrowInvalid:
+        raise SweepError(f"{out_dir}: the chunk files do not share one schema (chunks of "
+                         "different sweeps?); rerun the sweep with --resume to check them") \
+            from None
+    return df.sort_values("scenario").reset_index(drop=True)
+
+
+QUANTILES = (0.05, 0.5, 0.95)
+
+
+def summary(df, tolerance_km: float | None = None) -> dict:
+    """Success rate and 5/50/95 % quantiles of %ρ_e, effort, Δv and terminal error. With
+    `tolerance_km`, success also needs the truth terminal position error ≤ that (for the
+    closed-loop controllers, which always "converge"); `within_tolerance` counts those.
+
+    The quantiles are over the converged rows only (a diverged row's numbers describe no
+    transfer): `left_out` counts the rows they exclude, and each quantity's `count` the finite
+    values they are taken over (%ρ_e is NaN for a rendezvous target)."""
+    conv = df["converged"].to_numpy().astype(bool)
+    ok = conv
+    out = {"scenarios": int(len(df)), "converged": int(conv.sum()),
+           "left_out": int((~conv).sum())}
+    if tolerance_km is not None:
+        ok = conv & (df["terminal_position_error"].to_numpy() <= tolerance_km)
+        out["tolerance_km"] = float(tolerance_km)
+        out["within_tolerance"] = int(ok.sum())
+    out["success_rate"] = float(ok.mean()) if len(df) else float("nan")
+    for col in ("rho_error_pct", "effort", "delta_v", "terminal_position_error"):
+        values = df[col].to_numpy()[conv]
+        values = values[np.isfinite(values)]
+        out[col] = {f"q{int(q * 100):02d}": (float(np.quantile(values, q)) if values.size
+                                             else float("nan")) for q in QUANTILES}
+        out[col]["count"] = int(values.size)
+    return out

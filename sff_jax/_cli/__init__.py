@@ -1,0 +1,1 @@
+"""The `sff-jax` command line."""

@@ -1,0 +1,1 @@
+"""Constants, array types, status codes and small dense linear algebra."""

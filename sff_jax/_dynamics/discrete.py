@@ -1,0 +1,114 @@
+"""Discrete maps X_{k+1} = F_k(X_k, U_k) of any model (thesis ch. 6, eq. discrete_sys_state).
+
+`euler` is the thesis' map (eq. Euler_EQN3); `rk4` is the classical fourth-order Runge–Kutta
+step with the control held over the step and the chief's exact anomaly at the sub-steps (the
+models evaluate ν(t) from Kepler's equation at whatever t they are given).
+"""
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from sff_jax._common.custom_types import Array, Control, Float, ScalarLike
+from sff_jax._dynamics.model import Model
+from sff_jax._scenario.params import DynamicsParams
+
+SCHEMES = ("euler", "rk4")
+RK4_NODES = (0.0, 0.5, 1.0)
+"""The distinct stage times of the RK4 step, as fractions of Δt."""
+
+
+def chiefs_at_nodes(model: Model, params: DynamicsParams, n_steps: int, dt: ScalarLike,
+                    nodes):
+    """`model.chief` at t_k + c_i Δt for k = 0…N−1 and the fractions c_i of `nodes` (static,
+    in [0, 1]): a pytree with leaves (N, len(nodes)), vectorised over time.
+
+    Each distinct time is evaluated once, all in one vectorised call (one Kepler solve each for
+    the Keplerian chief): a node that repeats within a step, and the step ends c = 0 and c = 1,
+    which neighbouring steps share (t_k + Δt = t_{k+1}), come from one evaluation.
+    """
+    nodes = np.asarray(nodes, dtype=float)
+    inner = np.unique(nodes[(nodes > 0.0) & (nodes < 1.0)])
+    q = len(inner)
+    n_ends = n_steps + 1 if np.any((nodes == 0.0) | (nodes == 1.0)) else 0
+    k = jnp.arange(n_steps, dtype=jnp.float64)
+    times = jnp.concatenate([dt * jnp.arange(n_ends, dtype=jnp.float64),
+                             ((k[:, None] + inner[None, :]) * dt).reshape(-1)])
+    values = jax.vmap(model.chief, in_axes=(0, None))(times, params)
+
+    def column(leaf, c):
+        if c == 0.0:
+            return leaf[:n_steps]
+        if c == 1.0:
+            return leaf[1:n_ends]
+        j = n_ends + int(np.searchsorted(inner, c))
+        return leaf[j:n_ends + n_steps * q:q]
+
+    return jax.tree.map(lambda leaf: jnp.stack([column(leaf, c) for c in nodes], axis=1),
+                        values)
+
+
+class DiscreteMap(eqx.Module):
+    """F(t_k, X_k, U_k) for `model` with step `dt` and `scheme` in `SCHEMES`.
+
+    The chief's anomaly does not depend on the state, so `chiefs` evaluates it for every step
+    (and RK4 sub-step) at once, vectorised over time; `step` and `rollout` then use it, and the
+    sequential loops carry no Kepler solve.
+    """
+
+    model: Model
+    scheme: str = eqx.field(static=True, default="rk4")
+
+    def __check_init__(self):
+        if self.scheme not in SCHEMES:
+            raise ValueError(f"unknown scheme {self.scheme!r}: choose one of "
+                             f"{', '.join(SCHEMES)}")
+
+    def chiefs(self, n_steps: int, params: DynamicsParams, dt: ScalarLike):
+        """Chief quantities per step: at t_k (Euler), or at (t_k, t_k + Δt/2, t_k + Δt) (RK4);
+        leaves with a leading axis N."""
+        if self.scheme == "euler":
+            return (jax.vmap(self.model.chief, in_axes=(0, None))(
+                dt * jnp.arange(n_steps, dtype=jnp.float64), params),)
+        stages = chiefs_at_nodes(self.model, params, n_steps, dt, RK4_NODES)
+        return tuple(jax.tree.map(lambda leaf, i=i: leaf[:, i], stages)
+                     for i in range(len(RK4_NODES)))
+
+    def step(self, chief, x: Array, u: Control, params: DynamicsParams, dt: ScalarLike) -> Array:
+        """X_{k+1} from X_k, U_k and this step's entry of `chiefs`."""
+        f = self.model.field
+        if self.scheme == "euler":
+            return x + dt * f(chief[0], x, u, params)
+        c0, ch, c1 = chief
+        k1 = f(c0, x, u, params)
+        k2 = f(ch, x + 0.5 * dt * k1, u, params)
+        k3 = f(ch, x + 0.5 * dt * k2, u, params)
+        k4 = f(c1, x + dt * k3, u, params)
+        return x + dt / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+
+    def rollout(self, x0: Array, controls: Float[Array, "N 3"], params: DynamicsParams,
+                dt: ScalarLike, chiefs=None) -> Float[Array, "N+1 n"]:
+        """States X_0…X_N of the model under `controls` (one `lax.scan`)."""
+        if chiefs is None:
+            chiefs = self.chiefs(controls.shape[0], params, dt)
+
+        def step(x, cu):
+            chief, u = cu
+            x_next = self.step(chief, x, u, params, dt)
+            return x_next, x_next
+
+        _, xs = jax.lax.scan(step, x0, (chiefs, controls))
+        return jnp.concatenate([x0[None], xs])
+
+    def terminal(self, x0: Array, controls: Float[Array, "N 3"], params: DynamicsParams,
+                 dt: ScalarLike, chiefs=None) -> Array:
+        """X_N alone (the rollout without storing the history)."""
+        if chiefs is None:
+            chiefs = self.chiefs(controls.shape[0], params, dt)
+
+        def step(x, cu):
+            chief, u = cu
+            return self.step(chief, x, u, params, dt), None
+
+        return jax.lax.scan(step, x0, (chiefs, controls))[0]

@@ -1,0 +1,162 @@
+"""The four dynamics models of SPEC §3 behind one interface.
+
+A `Model` is a stateless `equinox.Module` (so it can be passed through `eqx.filter_jit` as a
+static argument) bundling a vector field `f(t, x, U, params)` on its own state with the maps
+between that state and the Hill state. For the Hill-frame models the maps are the identity.
+"""
+
+from typing import ClassVar
+
+import equinox as eqx
+
+from sff_jax._common.custom_types import Array, Control, HillState, ScalarLike
+from sff_jax._dynamics.hill_models import (
+    hcw,
+    hcw_acceleration_components,
+    j2_field,
+    kepler_acceleration_components,
+    kepler_field,
+    keplerian_chief,
+)
+from sff_jax._dynamics.truth import truth, truth_initial_state, truth_to_hill
+from sff_jax._scenario.params import DynamicsParams
+
+
+class Model(eqx.Module):
+    """A dynamics model: vector field on its own state plus maps to and from the Hill state.
+
+    Subclass it to write your own: implement `field(chief, x, U, params)` (and `chief(t,
+    params)` for a state-independent, time-dependent part such as a Keplerian chief), and
+    `initial_state` / `to_hill` when the model's state is not the Hill state. Parameters of
+    the model's own (a drag coefficient) are dataclass fields: JAX arrays among them are pytree
+    leaves, so solves vmap over them and differentiate with respect to them. Every solver,
+    simulator and sweep takes such a model (see "Writing your own model" in the README).
+    """
+
+    name: ClassVar[str] = "custom"
+    """Short name (the CLI's `--model` for the built-in models)."""
+    state_dim: ClassVar[int] = 6
+    """Length of the model's own state vector."""
+    description: ClassVar[str] = "a user-written model"
+    second_order: ClassVar[bool] = False
+    """True when the state is the Hill state [x, ẋ, y, ẏ, z, ż], its position rows are
+    d(position)/dt = velocity exactly, the control adds to the acceleration rows, and
+    `acceleration` gives those rows component by component: the solvers' batched kernels
+    (`sff_jax._static_programming.hill_kernel`) then differentiate only the three acceleration
+    rows."""
+
+    def vector_field(self, t: ScalarLike, x: Array, U: Control, params: DynamicsParams) -> Array:
+        """ẋ (model state units per s) at time t (s) under control U (km/s², Hill frame)."""
+        return self.field(self.chief(t, params), x, U, params)
+
+    def chief(self, t: ScalarLike, params: DynamicsParams):
+        """The time-dependent, state-independent part of the vector field at t (the Keplerian
+        chief's radius, rates and anomaly), or None. Solvers evaluate it for all times at once,
+        outside their sequential loops."""
+        return None
+
+    def field(self, chief, x: Array, U: Control, params: DynamicsParams) -> Array:
+        """ẋ given `chief = self.chief(t, params)`."""
+        raise NotImplementedError
+
+    def acceleration(self, chief, X, params: DynamicsParams):
+        """For `second_order` models: the free acceleration (a_x, a_y, a_z), km/s², from the
+        Hill-state components `X` (six arrays of one shape; broadcasts over trailing batch
+        axes), so that `field` = (ẋ, a_x + U_x, ẏ, a_y + U_y, ż, a_z + U_z)."""
+        raise NotImplementedError(f"model {self.name!r} is not a second-order Hill model")
+
+    def initial_state(self, X_hill: HillState, params: DynamicsParams) -> Array:
+        """Model state at t = 0 for a deputy at Hill state `X_hill`."""
+        return X_hill
+
+    def to_hill(self, x: Array, params: DynamicsParams) -> HillState:
+        """Hill state of the deputy from the model state."""
+        return x
+
+
+class HCW(Model):
+    name: ClassVar[str] = "hcw"
+    state_dim: ClassVar[int] = 6
+    description: ClassVar[str] = "linear HCW, circular chief of radius a"
+    second_order: ClassVar[bool] = True
+
+    def field(self, chief, x, U, params):
+        return hcw(0.0, x, U, params)
+
+    def acceleration(self, chief, X, params):
+        return hcw_acceleration_components(chief, X, params)
+
+
+class Kepler(Model):
+    name: ClassVar[str] = "kepler"
+    state_dim: ClassVar[int] = 6
+    description: ClassVar[str] = "nonlinear relative motion, Keplerian eccentric chief"
+    second_order: ClassVar[bool] = True
+
+    def chief(self, t, params):
+        return keplerian_chief(t, params)
+
+    def field(self, chief, x, U, params):
+        return kepler_field(chief, x, U, params)
+
+    def acceleration(self, chief, X, params):
+        return kepler_acceleration_components(chief, X, params)
+
+
+class DifferentialJ2(Model):
+    name: ClassVar[str] = "j2"
+    state_dim: ClassVar[int] = 6
+    description: ClassVar[str] = "nonlinear + exact differential J2, Keplerian Hill frame"
+
+    def chief(self, t, params):
+        return keplerian_chief(t, params)
+
+    def field(self, chief, x, U, params):
+        return j2_field(chief, x, U, params)
+
+
+class InertialTruth(Model):
+    name: ClassVar[str] = "truth"
+    state_dim: ClassVar[int] = 12
+    description: ClassVar[str] = "chief and deputy in ECI, two-body ± J2, osculating Hill output"
+
+    def field(self, chief, x, U, params):
+        return truth(0.0, x, U, params)
+
+    def initial_state(self, X_hill, params):
+        return truth_initial_state(X_hill, params)
+
+    def to_hill(self, x, params):
+        return truth_to_hill(x, params)
+
+
+MODELS: dict[str, Model] = {m.name: m for m in (HCW(), Kepler(), DifferentialJ2(),
+                                                 InertialTruth())}
+"""Every model by its CLI name."""
+
+
+BUILTIN_MODELS = (HCW, Kepler, DifferentialJ2, InertialTruth)
+
+
+def is_builtin(model: Model) -> bool:
+    """True for the package's own models (exactly these classes, not subclasses): the ones the
+    batch-last kernels are written and tested for."""
+    return type(model) in BUILTIN_MODELS
+
+
+def default_plant(model: Model) -> Model:
+    """The plant a solve re-simulates its controls on: the inertial truth for the built-in
+    models; a user model is its own best physics, so it is re-simulated on itself (adaptive
+    Dopri8, as the truth)."""
+    return MODELS["truth"] if is_builtin(model) else model
+
+
+def get_model(name: str | Model) -> Model:
+    """The model called `name` (one of `MODELS`); a `Model` is returned unchanged."""
+    if isinstance(name, Model):
+        return name
+    try:
+        return MODELS[name]
+    except KeyError:
+        raise ValueError(f"unknown model {name!r}: choose one of {', '.join(MODELS)}") from None
+

@@ -1,0 +1,90 @@
+"""Array-valued parameter pytrees: what the models and solvers see inside `jit`/`vmap`/`grad`.
+
+The host-side, validated description of a problem is `Scenario` (`_scenario.py`); its
+`.params()` gives a `ScenarioParams`. Every leaf is a float64 scalar array, so a batch of
+scenarios is the same pytree with a leading axis and `vmap` maps over it without recompiling.
+"""
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+
+from sff_jax._common.custom_types import Scalar
+
+
+class DynamicsParams(eqx.Module):
+    """Chief orbit and force model: the `params` argument of every model `f(t, X, U, params)`.
+
+    Angles in radians. `j2 = 0` switches the J2 perturbation off without recompiling.
+    """
+
+    a: Scalar
+    """Chief semi-major axis, km."""
+    e: Scalar
+    """Chief eccentricity."""
+    i: Scalar
+    """Chief inclination, rad."""
+    raan: Scalar
+    """Chief right ascension of the ascending node Ω, rad."""
+    argp: Scalar
+    """Chief argument of perigee ω, rad."""
+    nu0: Scalar
+    """Chief true anomaly at t = 0, rad."""
+    mu: Scalar
+    """Gravitational parameter, km³/s²."""
+    j2: Scalar
+    """J2 coefficient (0 when J2 is off)."""
+    r_e: Scalar
+    """Earth's equatorial radius, km."""
+
+    @property
+    def mean_motion(self) -> Scalar:
+        """Chief mean motion ω = sqrt(μ/a³), rad/s (the HCW rate)."""
+        return jnp.sqrt(self.mu / self.a**3)
+
+
+class RelativeOrbitParams(eqx.Module):
+    """Relative-orbit parameters of SPEC §5 (thesis eqns eqnsf–eqnsl); θ in radians."""
+
+    rho: Scalar
+    """Size ρ, km."""
+    theta: Scalar
+    """Phase θ, rad."""
+    a_off: Scalar
+    """Radial offset a, km."""
+    b_off: Scalar
+    """Along-track offset b, km."""
+    m: Scalar
+    """Out-of-plane slope m (z amplitude in phase with x)."""
+    n: Scalar
+    """Out-of-plane slope n (z amplitude in phase with y)."""
+
+
+class ScenarioParams(eqx.Module):
+    """Everything numeric about a transfer. `n_steps` (the grid size N) is the only static part."""
+
+    dynamics: DynamicsParams
+    """Chief orbit and force model the controller designs with."""
+    plant: DynamicsParams
+    """Chief orbit and force model of the real plant (equal to `dynamics` unless the scenario
+    gives a `[plant]` section)."""
+    initial: RelativeOrbitParams
+    final: RelativeOrbitParams
+    dt: Scalar
+    """Control step Δt, s."""
+    q_weight: Scalar
+    """State weight q (Q = q·I₆)."""
+    r_weight: Scalar
+    """Control weight r (R = r·I₃)."""
+    n_steps: int = eqx.field(static=True)
+    """Number of control steps N = t_f/Δt."""
+
+    @property
+    def tf(self) -> Scalar:
+        """Transfer time t_f = N·Δt, s."""
+        return self.n_steps * self.dt
+
+    @property
+    def times(self) -> jax.Array:
+        """Grid t_k = k·Δt, k = 0…N, shape (N+1,), s."""
+        return self.dt * jnp.arange(self.n_steps + 1, dtype=jnp.float64)

@@ -1,0 +1,238 @@
+"""Scenarios: the validated, host-side description of one transfer (SPEC §4, §9).
+
+A `Scenario` is checked once, when it is built, with one message per bad field that names the
+field by its scenario-file key and the rule it breaks. `Scenario.params()` turns it into the
+`ScenarioParams` pytree that everything under `jit`/`vmap` works with.
+"""
+
+import dataclasses
+import math
+from dataclasses import dataclass
+
+import jax.numpy as jnp
+import numpy as np
+
+from sff_jax._common.constants import J2_EARTH, MU_EARTH_KM3_S2, R_EARTH_KM
+from sff_jax._scenario.params import DynamicsParams, RelativeOrbitParams, ScenarioParams
+
+
+class ScenarioError(ValueError):
+    """A scenario field breaks a rule; the message names the field (scenario-file key)."""
+
+
+def _f64(value):
+    return jnp.asarray(value, dtype=jnp.float64)
+
+
+def _check_number(key: str, value) -> float:
+    if isinstance(value, bool) or not isinstance(value, int | float | np.floating | np.integer):
+        raise ScenarioError(f"{key} = {value!r}: must be a number")
+    try:
+        value = float(value)
+    except OverflowError:  # a TOML integer beyond float range (1 followed by 400 zeros)
+        digits = int(value.bit_length() * math.log10(2)) + 1
+        raise ScenarioError(f"{key} = (an integer of about {digits} digits): too large for a "
+                            "float64 number") from None
+    if not math.isfinite(value):
+        raise ScenarioError(f"{key} = {value}: must be a finite number (not NaN or infinity)")
+    return value
+
+
+@dataclass(frozen=True)
+class ChiefElements:
+    """Osculating classical elements of the chief at t = 0 (km, degrees)."""
+
+    a_km: float
+    e: float
+    i_deg: float = 0.0
+    raan_deg: float = 0.0
+    argp_deg: float = 0.0
+    nu0_deg: float = 10.0
+
+    def check(self, prefix: str = "chief") -> None:
+        """Raise `ScenarioError` on a non-number, a ≤ 0 or e ∉ [0, 1)."""
+        for f in dataclasses.fields(self):
+            _check_number(f"{prefix}.{f.name}", getattr(self, f.name))
+        if self.a_km <= 0:
+            raise ScenarioError(f"{prefix}.a_km = {self.a_km}: semi-major axis must be > 0 km")
+        if not 0.0 <= self.e < 1.0:
+            raise ScenarioError(f"{prefix}.e = {self.e}: eccentricity must satisfy 0 <= e < 1")
+
+    @property
+    def perigee_km(self) -> float:
+        """Perigee radius a(1 − e), km."""
+        return self.a_km * (1.0 - self.e)
+
+
+@dataclass(frozen=True)
+class RelativeOrbit:
+    """Relative-orbit parameters of SPEC §5 (km, degrees, dimensionless slopes m, n)."""
+
+    rho_km: float
+    theta_deg: float
+    a_km: float = 0.0
+    b_km: float = 0.0
+    m: float = 0.0
+    n: float = 0.0
+
+    def check(self, prefix: str) -> None:
+        """Raise `ScenarioError` on a non-number or ρ < 0."""
+        for f in dataclasses.fields(self):
+            _check_number(f"{prefix}.{f.name}", getattr(self, f.name))
+        if self.rho_km < 0:
+            raise ScenarioError(f"{prefix}.rho_km = {self.rho_km}: rho must be >= 0 km")
+
+    def params(self) -> RelativeOrbitParams:
+        return RelativeOrbitParams(rho=_f64(self.rho_km), theta=_f64(math.radians(self.theta_deg)),
+                                   a_off=_f64(self.a_km), b_off=_f64(self.b_km),
+                                   m=_f64(self.m), n=_f64(self.n))
+
+
+@dataclass(frozen=True)
+class PlantOverride:
+    """The real plant's chief where it differs from the one the controller is designed on
+    (thesis chapter 8: the controller's model is nominal, the plant is not). `None` keeps the
+    design value."""
+
+    a_km: float | None = None
+    e: float | None = None
+    j2: bool | None = None
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """One reconfiguration problem: chief, deputy initial → final relative orbit, timing, model.
+
+    Units: km, s, degrees. `j2` switches J2 on (value `J2_EARTH`) for the plant and the J2-aware
+    models. `q_weight`, `r_weight` give Q = q·I₆ and R = r·I₃ (thesis: Q = I₆, R = 1e9·I₃).
+    A chief whose perigee is below the Earth's surface is refused unless
+    `allow_subsurface_perigee` is set (erratum 9).
+    """
+
+    chief: ChiefElements
+    initial: RelativeOrbit
+    final: RelativeOrbit
+    tf_s: float
+    dt_s: float
+    j2: bool = False
+    mu_km3_s2: float = MU_EARTH_KM3_S2
+    q_weight: float = 1.0
+    r_weight: float = 1e9
+    plant: PlantOverride | None = None
+    allow_subsurface_perigee: bool = False
+    name: str = "custom"
+    notes: str = ""
+
+    def __post_init__(self):
+        self.chief.check("chief")
+        self.initial.check("deputy.initial")
+        self.final.check("deputy.final")
+        tf = _check_number("transfer.tf_s", self.tf_s)
+        dt = _check_number("transfer.dt_s", self.dt_s)
+        if tf <= 0:
+            raise ScenarioError(f"transfer.tf_s = {tf}: transfer time must be > 0 s")
+        if dt <= 0:
+            raise ScenarioError(f"transfer.dt_s = {dt}: time step must be > 0 s")
+        ratio = tf / dt
+        if not math.isfinite(ratio):
+            raise ScenarioError(f"transfer.tf_s / transfer.dt_s = {tf} / {dt}: the step count "
+                                "is beyond float range")
+        if abs(ratio - round(ratio)) > 1e-9 * max(1.0, ratio):
+            raise ScenarioError(f"transfer.tf_s / transfer.dt_s = {tf} / {dt} = {ratio:.10g}: "
+                                "the transfer time must be a whole number of time steps")
+        if round(ratio) < 1:
+            raise ScenarioError(f"transfer.dt_s = {dt}: the time step is longer than the "
+                                f"transfer time transfer.tf_s = {tf} (t_f/Δt rounds to "
+                                f"{round(ratio)} steps; at least 1 is needed)")
+        mu = _check_number("model.mu_km3_s2", self.mu_km3_s2)
+        if mu <= 0:
+            raise ScenarioError(f"model.mu_km3_s2 = {mu}: gravitational parameter must be > 0")
+        if _check_number("weights.q", self.q_weight) < 0:
+            raise ScenarioError(f"weights.q = {self.q_weight}: state weight must be >= 0")
+        if _check_number("weights.r", self.r_weight) <= 0:
+            raise ScenarioError(f"weights.r = {self.r_weight}: control weight must be > 0")
+        for key, value in (("model.j2", self.j2),
+                           ("chief.allow_subsurface_perigee", self.allow_subsurface_perigee)):
+            if not isinstance(value, bool):
+                raise ScenarioError(f"{key} = {value!r}: must be true or false")
+        if self.plant is not None:
+            plant = self.plant_chief
+            plant.check("plant")
+            if self.plant.j2 is not None and not isinstance(self.plant.j2, bool):
+                raise ScenarioError(f"plant.j2 = {self.plant.j2!r}: must be true or false")
+        self._check_perigee("chief", self.chief)
+        if self.plant is not None:
+            self._check_perigee("plant", self.plant_chief)
+
+    def _check_perigee(self, prefix: str, chief: ChiefElements) -> None:
+        if chief.perigee_km < R_EARTH_KM and not self.allow_subsurface_perigee:
+            raise ScenarioError(
+                f"{prefix}.a_km, {prefix}.e = {chief.a_km}, {chief.e}: perigee "
+                f"a(1-e) = {chief.perigee_km:.3f} km is below the Earth's surface "
+                f"(R_E = {R_EARTH_KM} km); set chief.allow_subsurface_perigee = true to "
+                "allow it")
+
+    @property
+    def n_steps(self) -> int:
+        """Number of control steps N = t_f/Δt."""
+        return int(round(self.tf_s / self.dt_s))
+
+    @property
+    def plant_chief(self) -> ChiefElements:
+        """The real plant's chief elements (the design chief with `plant` overrides applied)."""
+        if self.plant is None:
+            return self.chief
+        changes = {k: v for k, v in (("a_km", self.plant.a_km), ("e", self.plant.e))
+                   if v is not None}
+        return dataclasses.replace(self.chief, **changes)
+
+    @property
+    def plant_j2(self) -> bool:
+        """Whether the real plant has J2."""
+        if self.plant is not None and self.plant.j2 is not None:
+            return self.plant.j2
+        return self.j2
+
+    def _dynamics(self, chief: ChiefElements, j2_on: bool) -> DynamicsParams:
+        return DynamicsParams(
+            a=_f64(chief.a_km), e=_f64(chief.e), i=_f64(math.radians(chief.i_deg)),
+            raan=_f64(math.radians(chief.raan_deg)), argp=_f64(math.radians(chief.argp_deg)),
+            nu0=_f64(math.radians(chief.nu0_deg)), mu=_f64(self.mu_km3_s2),
+            j2=_f64(J2_EARTH if j2_on else 0.0), r_e=_f64(R_EARTH_KM))
+
+    def dynamics_params(self) -> DynamicsParams:
+        """The design model's `DynamicsParams` (radians, J2 coefficient or 0)."""
+        return self._dynamics(self.chief, self.j2)
+
+    def plant_params(self) -> DynamicsParams:
+        """The real plant's `DynamicsParams`."""
+        return self._dynamics(self.plant_chief, self.plant_j2)
+
+    def params(self) -> ScenarioParams:
+        """The scenario as a float64 pytree for `jit`/`vmap`/`grad`."""
+        return ScenarioParams(dynamics=self.dynamics_params(), plant=self.plant_params(),
+                              initial=self.initial.params(), final=self.final.params(),
+                              dt=_f64(self.dt_s), q_weight=_f64(self.q_weight),
+                              r_weight=_f64(self.r_weight), n_steps=self.n_steps)
+
+    def replace(self, **changes) -> "Scenario":
+        """A copy with fields changed, validated again."""
+        return dataclasses.replace(self, **changes)
+
+    def summary(self) -> dict:
+        """JSON-ready description (the `sff-jax scenarios --json` record)."""
+        c = self.chief
+        out = {
+            "name": self.name,
+            "chief": dataclasses.asdict(c),
+            "deputy": {"initial": dataclasses.asdict(self.initial),
+                       "final": dataclasses.asdict(self.final)},
+            "tf_s": self.tf_s, "dt_s": self.dt_s, "n_steps": self.n_steps,
+            "j2": self.j2, "mu_km3_s2": self.mu_km3_s2,
+            "weights": {"q": self.q_weight, "r": self.r_weight},
+            "notes": self.notes,
+        }
+        if self.plant is not None:
+            out["plant"] = {"a_km": self.plant_chief.a_km, "e": self.plant_chief.e,
+                            "j2": self.plant_j2}
+        return out

@@ -1,0 +1,187 @@
+"""Reference peer: the same discretised problem solved by CasADi + IPOPT (optional extra).
+
+min ½Σ U_kᵀR_kU_k (R_k = Δt·r·I₃) subject to X_{k+1} = F_RK4(X_k, U_k), X_0 given,
+X_N = X*(t_f), by multiple shooting with IPOPT's exact Hessian. The dynamics are written here
+again, symbolically in CasADi (models `hcw`, `kepler`, `j2`), and the chief's anomaly comes from
+NumPy's own Kepler solve, so the optimum shares no code with the JAX solvers it checks.
+The problem is built once per (model, N) as a parametric `Opti` problem; re-solving for new
+numbers (initial state, target, chief) skips the symbolic set-up, which is how a user would
+sweep with it.
+"""
+
+import dataclasses
+import time
+
+import numpy as np
+
+from sff_jax._scenario.scenario import Scenario
+
+IPOPT_MODELS = ("hcw", "kepler", "j2")
+
+
+def _casadi():
+    try:
+        import casadi
+    except ImportError:  # pragma: no cover - depends on the environment
+        raise ImportError("the ipopt peer needs CasADi: pip install 'sff_jax[peer]'") from None
+    return casadi
+
+
+def _chief_numbers(scenario: Scenario, times: np.ndarray) -> np.ndarray:
+    """Per time: r_c, ν̇, ν̈, and the ECI → Hill rotation (9) and chief ECI position (3)."""
+    c = scenario.chief
+    mu = scenario.mu_km3_s2
+    a, e = c.a_km, c.e
+    i, raan, argp, nu0 = np.radians([c.i_deg, c.raan_deg, c.argp_deg, c.nu0_deg])
+    E0 = 2 * np.arctan2(np.sqrt(1 - e) * np.sin(nu0 / 2), np.sqrt(1 + e) * np.cos(nu0 / 2))
+    M = E0 - e * np.sin(E0) + np.sqrt(mu / a**3) * times
+    E = M.copy()
+    for _ in range(30):
+        E = E - (E - e * np.sin(E) - M) / (1 - e * np.cos(E))
+    nu = 2 * np.arctan2(np.sqrt(1 + e) * np.sin(E / 2), np.sqrt(1 - e) * np.cos(E / 2))
+    p = a * (1 - e**2)
+    r = p / (1 + e * np.cos(nu))
+    nu_dot = np.sqrt(mu * p) / r**2
+    nu_ddot = -2 * mu * e * (1 + e * np.cos(nu)) ** 3 * np.sin(nu) / p**3
+    out = np.zeros((len(times), 15))
+    out[:, 0], out[:, 1], out[:, 2] = r, nu_dot, nu_ddot
+    for k, (theta, rk) in enumerate(zip(argp + nu, r, strict=True)):
+        ct, st, ci, si, cO, sO = (np.cos(theta), np.sin(theta), np.cos(i), np.sin(i),
+                                  np.cos(raan), np.sin(raan))
+        x_hat = np.array([cO * ct - sO * st * ci, sO * ct + cO * st * ci, st * si])
+        z_hat = np.array([sO * si, -cO * si, ci])
+        y_hat = np.cross(z_hat, x_hat)
+        out[k, 3:12] = np.stack([x_hat, y_hat, z_hat]).reshape(-1)
+        out[k, 12:15] = rk * x_hat
+    return out
+
+
+def _vector_field(ca, model: str, mu: float, j2: float, r_e: float, omega: float):
+    """CasADi f(x, u, chief) for one model; `chief` is the 15 numbers of `_chief_numbers`."""
+    x, u, chief = ca.SX.sym("x", 6), ca.SX.sym("u", 3), ca.SX.sym("c", 15)
+    if model == "hcw":
+        acc = ca.vertcat(2 * omega * x[3] + 3 * omega**2 * x[0], -2 * omega * x[1],
+                         -(omega**2) * x[4])
+    else:
+        r_c, nd, ndd = chief[0], chief[1], chief[2]
+        rd3 = ((r_c + x[0]) ** 2 + x[2] ** 2 + x[4] ** 2) ** 1.5
+        acc = ca.vertcat(
+            2 * nd * x[3] + ndd * x[2] + nd**2 * x[0] - mu * (r_c + x[0]) / rd3 + mu / r_c**2,
+            -2 * nd * x[1] - ndd * x[0] + nd**2 * x[2] - mu * x[2] / rd3,
+            -mu * x[4] / rd3)
+        if model == "j2":
+            C = ca.reshape(chief[3:12], 3, 3).T  # rows x̂, ŷ, ẑ
+            r_chief = chief[12:15]
+
+            def a_j2(r):
+                rn2 = ca.dot(r, r)
+                s2 = r[2] ** 2 / rn2
+                k = -1.5 * j2 * mu * r_e**2 / rn2**2.5
+                return k * ca.vertcat(r[0] * (1 - 5 * s2), r[1] * (1 - 5 * s2),
+                                      r[2] * (3 - 5 * s2))
+
+            rho = ca.vertcat(x[0], x[2], x[4])
+            acc = acc + C @ (a_j2(r_chief + C.T @ rho) - a_j2(r_chief))
+    acc = acc + u
+    xdot = ca.vertcat(x[1], acc[0], x[3], acc[1], x[5], acc[2])
+    return ca.Function("f", [x, u, chief], [xdot])
+
+
+@dataclasses.dataclass
+class IpoptResult:
+    controls: np.ndarray
+    states: np.ndarray
+    effort: float
+    status: str
+    iterations: int
+    build_s: float
+    solve_s: float
+
+
+class IpoptTransfer:
+    """A parametric multiple-shooting problem for one (model, N, Δt); `solve(scenario)` re-uses
+    it for any scenario of that shape."""
+
+    def __init__(self, model: str, n_steps: int, dt: float, mu: float, j2: float,
+                 r_e: float = 6378.137, tol: float = 1e-12):
+        if model not in IPOPT_MODELS:
+            raise ValueError(f"the ipopt peer supports models {', '.join(IPOPT_MODELS)}")
+        ca = _casadi()
+        t0 = time.perf_counter()
+        self.model, self.n_steps, self.dt = model, n_steps, dt
+        opti = ca.Opti()
+        X = opti.variable(6, n_steps + 1)
+        U = opti.variable(3, n_steps)
+        self._x0, self._xf = opti.parameter(6), opti.parameter(6)
+        self._chief = opti.parameter(15, 3 * n_steps)  # t_k, t_k + Δt/2, t_k + Δt per step
+        self._omega, self._r = opti.parameter(), opti.parameter()
+        f = _vector_field(ca, model, mu, j2, r_e, self._omega) if model != "hcw" else None
+        x, u = ca.MX.sym("x", 6), ca.MX.sym("u", 3)
+        c1, c2, c3 = ca.MX.sym("c1", 15), ca.MX.sym("c2", 15), ca.MX.sym("c3", 15)
+        if model == "hcw":
+            w = ca.MX.sym("w")
+            fw = lambda xx, uu, cc: ca.vertcat(  # noqa: E731
+                xx[1], 2 * w * xx[3] + 3 * w**2 * xx[0] + uu[0], xx[3], -2 * w * xx[1] + uu[1],
+                xx[5], -(w**2) * xx[4] + uu[2])
+            extra = [w]
+        else:
+            fw = f
+            extra = []
+        k1 = fw(x, u, c1)
+        k2 = fw(x + dt / 2 * k1, u, c2)
+        k3 = fw(x + dt / 2 * k2, u, c2)
+        k4 = fw(x + dt * k3, u, c3)
+        step = ca.Function("F", [x, u, c1, c2, c3, *extra],
+                           [x + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)])
+        stepper = step.map(n_steps)
+        c = self._chief
+        args = [X[:, :-1], U, c[:, 0::3], c[:, 1::3], c[:, 2::3]]
+        if model == "hcw":
+            args.append(ca.repmat(self._omega, 1, n_steps))
+        opti.subject_to(X[:, 1:] == stepper(*args))
+        opti.subject_to(X[:, 0] == self._x0)
+        opti.subject_to(X[:, -1] == self._xf)
+        opti.minimize(0.5 * dt * self._r * ca.sumsqr(U))
+        opti.solver("ipopt", {"print_time": False},
+                    {"print_level": 0, "tol": tol, "constr_viol_tol": 1e-12,
+                     "sb": "yes", "max_iter": 200})
+        self._opti, self._X, self._U = opti, X, U
+        self.build_s = time.perf_counter() - t0
+
+    def solve(self, scenario: Scenario, controls0: np.ndarray | None = None) -> IpoptResult:
+        from sff_jax._scenario.relative_orbit import initial_state, target_state
+
+        if scenario.n_steps != self.n_steps or scenario.dt_s != self.dt:
+            raise ValueError("scenario grid differs from the one this problem was built for")
+        p = scenario.params()
+        opti = self._opti
+        times = self.dt * np.arange(self.n_steps)
+        sub = np.stack([times, times + self.dt / 2, times + self.dt], axis=1).reshape(-1)
+        opti.set_value(self._chief, _chief_numbers(scenario, sub).T)
+        opti.set_value(self._x0, np.asarray(initial_state(p)))
+        opti.set_value(self._xf, np.asarray(target_state(p)))
+        opti.set_value(self._omega, float(p.dynamics.mean_motion))
+        opti.set_value(self._r, scenario.r_weight)
+        opti.set_initial(self._U, 0 if controls0 is None else np.asarray(controls0).T)
+        opti.set_initial(self._X, np.tile(np.asarray(initial_state(p))[:, None],
+                                          (1, self.n_steps + 1)))
+        t0 = time.perf_counter()
+        try:
+            sol = opti.solve()
+            stats = sol.stats()
+            U, X = np.asarray(sol.value(self._U)).T, np.asarray(sol.value(self._X)).T
+        except RuntimeError:
+            stats = opti.stats()
+            U, X = np.asarray(opti.debug.value(self._U)).T, np.asarray(opti.debug.value(self._X)).T
+        solve_s = time.perf_counter() - t0
+        return IpoptResult(controls=U, states=X, effort=float(np.sum(U**2) * self.dt),
+                           status=str(stats.get("return_status")),
+                           iterations=int(stats.get("iter_count", -1)), build_s=self.build_s,
+                           solve_s=solve_s)
+
+
+def solve_ipopt(scenario: Scenario, model: str = "kepler") -> IpoptResult:
+    """Build and solve the scenario's discretised problem with IPOPT (`IpoptTransfer`)."""
+    problem = IpoptTransfer(model, scenario.n_steps, scenario.dt_s, scenario.mu_km3_s2,
+                            1.08263e-3 if scenario.j2 else 0.0)
+    return problem.solve(scenario)

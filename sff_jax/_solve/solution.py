@@ -1,0 +1,104 @@
+"""What every solve returns (SPEC §4), and the truth-plant re-simulation that scores it."""
+
+import equinox as eqx
+import jax.numpy as jnp
+
+from sff_jax._common.custom_types import Array, Float
+from sff_jax._common.status import Status
+from sff_jax._dynamics.model import MODELS
+from sff_jax._dynamics.simulate import simulate
+from sff_jax._scenario.params import ScenarioParams
+from sff_jax._scenario.relative_orbit import initial_state, separation_error_pct, target_state
+
+
+class Solution(eqx.Module):
+    """A solved transfer. Arrays; under `vmap` every field gains a leading batch axis."""
+
+    method: str = eqx.field(static=True)
+    status: Array
+    """`Status` code (int32)."""
+    iterations: Array
+    controls: Float[Array, "N 3"]
+    """Control history U_k (km/s², Hill frame), held on [t_k, t_k + Δt)."""
+    ts: Float[Array, " N+1"]
+    states: Float[Array, "N+1 6"]
+    """Trajectory on the model the method used (its prediction), Hill frame."""
+    truth_states: Float[Array, "N+1 6"]
+    """The controls re-simulated on the truth plant (rtol = atol = 1e-13)."""
+    target: Float[Array, "6"]
+    """X*(t_f)."""
+    terminal_error: Float[Array, "6"]
+    """X(t_f) − X*(t_f) on the truth plant (km, km/s)."""
+    predicted_terminal_error: Float[Array, "6"]
+    """X(t_f) − X*(t_f) on the method's own model."""
+    rho_error_pct: Array
+    """(ρ_achieved − ρ_desired)/ρ_desired·100, ρ = |(x, y, z)(t_f)| on the truth plant; NaN
+    when ρ_desired = 0 (a rendezvous target, where a percentage is undefined)."""
+    effort: Array
+    """∫|U|² dt (km²/s³)."""
+    delta_v: Array
+    """∫|U| dt (km/s)."""
+    history: dict
+    """Per-iteration arrays for iterative methods (empty otherwise)."""
+    info: dict
+    """Method-specific extras (settling time, CARE residuals, …)."""
+
+    @property
+    def converged(self) -> Array:
+        return self.status == Status.CONVERGED
+
+    @property
+    def terminal_position_error(self) -> Array:
+        """|position part of `terminal_error`| on the truth plant, km (the sweep column)."""
+        return jnp.linalg.norm(self.terminal_error[..., 0::2], axis=-1)
+
+    @property
+    def terminal_velocity_error(self) -> Array:
+        """|velocity part of `terminal_error`|, km/s."""
+        return jnp.linalg.norm(self.terminal_error[..., 1::2], axis=-1)
+
+    @property
+    def predicted_terminal_position_error(self) -> Array:
+        """|position part of `predicted_terminal_error`| on the method's own model, km."""
+        return jnp.linalg.norm(self.predicted_terminal_error[..., 0::2], axis=-1)
+
+
+def rho_error_pct(final: Float[Array, "6"], target: Float[Array, "6"]) -> Array:
+    """%ρ_e of SPEC §4: ρ the separation |(x, y, z)|; NaN for a target with ρ_d = 0
+    (`separation_error_pct`)."""
+    return separation_error_pct(final[0::2], target[0::2])
+
+
+def control_metrics(controls: Float[Array, "N 3"], dt) -> tuple[Array, Array]:
+    """(effort ∫|U|²dt, Δv ∫|U|dt) of a zero-order-hold history."""
+    return (jnp.sum(controls**2) * dt, jnp.sum(jnp.linalg.norm(controls, axis=1)) * dt)
+
+
+def score(method: str, params: ScenarioParams, controls, states, status, iterations,
+          history: dict | None = None, info: dict | None = None,
+          truth_states=None, verify: bool = True, plant=None) -> Solution:
+    """Build the `Solution` of a control history: re-simulate it on the truth plant (the real
+    plant's chief, `params.plant`) and compute the SPEC §4 metrics. `truth_states` skips the
+    re-simulation when the method already ran on the truth plant under these controls;
+    `verify=False` skips it altogether (truth states, terminal error and %ρ_e are then NaN:
+    for timing the solver alone). `plant`: the model re-simulated (default the inertial truth;
+    `default_plant` of the method's model)."""
+    if not verify:
+        truth_states = jnp.full(states.shape[:-1] + (6,), jnp.nan)
+    elif truth_states is None:
+        plant = MODELS["truth"] if plant is None else plant
+        truth = simulate(plant, params.plant, initial_state(params), controls, params.dt,
+                         throw=False)
+        status = jnp.where(truth.success, status, Status.FAILED)
+        truth_states = truth.states
+    target = target_state(params)
+    effort, delta_v = control_metrics(controls, params.dt)
+    if verify:
+        status = jnp.where(jnp.all(jnp.isfinite(truth_states[-1])), status, Status.DIVERGED)
+    return Solution(
+        method=method, status=status.astype(jnp.int32), iterations=jnp.asarray(iterations),
+        controls=controls, ts=params.times, states=states, truth_states=truth_states,
+        target=target, terminal_error=truth_states[-1] - target,
+        predicted_terminal_error=states[-1] - target,
+        rho_error_pct=rho_error_pct(truth_states[-1], target), effort=effort,
+        delta_v=delta_v, history=history or {}, info=info or {})

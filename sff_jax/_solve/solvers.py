@@ -1,0 +1,348 @@
+"""Solvers as objects and the one entry point `solve(params, solver, ...)`.
+
+A solver is an `equinox.Module` whose fields are its options (all static): `MPSP(scheme=...)`,
+`GMPSP(...)`, `LQR()`, `SDRE(sdc=..., design=...)`, `FiniteSDRE(sdc=...)`, `LQRNN(...)` and the
+CasADi + IPOPT peer `IPOPT()`. `solve` runs one on a problem and returns a `Solution` (a
+pytree): it works under `jax.jit`, `jax.vmap` and `jax.grad` (all but the IPOPT peer, which runs
+on the host). How an iterative solve is differentiated is its `adjoint=`: the implicit KKT
+derivative (default) or reverse mode through K unrolled updates (`sff_jax._autodiff.implicit`).
+The closed-loop methods are differentiated by reverse mode through their simulation.
+
+The model is an object too (`Model`): one of the built-in ones by name or instance, or any
+subclass a user writes, with parameters of its own as array fields; the batch-last kernels
+serve the built-in models and a user model takes the generic, vmapped path.
+"""
+
+from typing import ClassVar
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+
+from sff_jax._autodiff.implicit import AbstractAdjoint, ImplicitAdjoint, differentiable_run
+from sff_jax._common.status import Status
+from sff_jax._control.closed_loop import solve_fsdre, solve_lqr, solve_sdre
+from sff_jax._control.lqr_nn.controller import LQRNNSettings, solve_lqr_nn
+from sff_jax._control.sdre import DESIGNS
+from sff_jax._dynamics.discrete import SCHEMES, DiscreteMap
+from sff_jax._dynamics.model import Model, default_plant, get_model
+from sff_jax._scenario.params import ScenarioParams
+from sff_jax._scenario.relative_orbit import initial_state
+from sff_jax._scenario.scenario import Scenario
+from sff_jax._solve.solution import Solution, score
+from sff_jax._static_programming.gmpsp import (
+    ADJOINT,
+    FORWARD,
+    _stage_chiefs,
+    check_integrations,
+    fixed_step_rollout,
+    gmpsp_run,
+)
+from sff_jax._static_programming.iteration import IterationOptions
+from sff_jax._static_programming.mpsp import GUESSES, mpsp_run, mpsp_sensitivities
+
+SDC_CHOICES = (1, 2)
+DEFAULT_ADJOINT = ImplicitAdjoint()
+
+
+class AbstractSolver(eqx.Module):
+    """A transfer method; its fields are its options. `solve(params, solver)` runs it."""
+
+    method: ClassVar[str]
+    """The name `Solution.method` and the CLI's `--method` give it."""
+    iterative: ClassVar[bool] = False
+
+    def solve(self, params: ScenarioParams, model: Model, *, guess, adjoint: AbstractAdjoint,
+              verify: bool) -> Solution:
+        raise NotImplementedError
+
+
+class AbstractIterativeSolver(AbstractSolver):
+    """MPSP and G-MPSP: the iteration's stopping rules (all must hold; see
+    `IterationOptions`) and whether a vmapped solve uses the batch-last kernels."""
+
+    max_iter: int = eqx.field(static=True, default=30)
+    """Update budget; a solve that meets no stopping rule within it ends `max_iterations`."""
+    pos_tol_km: float = eqx.field(static=True, default=1e-9)
+    """Position part of the terminal miss on the method's model, km."""
+    vel_tol_km_s: float = eqx.field(static=True, default=1e-12)
+    """Velocity part of the terminal miss, km/s."""
+    rho_tol_pct: float = eqx.field(static=True, default=1e-6)
+    """|%ρ_e| (dropped for a rendezvous target, ρ_d = 0)."""
+    du_tol: float = eqx.field(static=True, default=1e-8)
+    """Relative max-norm change of the controls in the last update."""
+    batch_last: bool = eqx.field(static=True, default=True)
+    """Under `vmap`, run the batch-last kernels (built-in models); False: plain vmap."""
+    iterative: ClassVar[bool] = True
+
+    def __check_init__(self):
+        if not (isinstance(self.max_iter, int) and 0 <= self.max_iter <= 10_000):
+            raise ValueError(f"max_iter = {self.max_iter!r}: need an integer in [0, 10000]")
+        for name in ("pos_tol_km", "vel_tol_km_s", "rho_tol_pct", "du_tol"):
+            if getattr(self, name) != getattr(self, name):
+                raise ValueError(f"{name} is NaN")
+
+    @property
+    def options(self) -> IterationOptions:
+        return IterationOptions(max_iter=self.max_iter, pos_tol_km=self.pos_tol_km,
+                                vel_tol_km_s=self.vel_tol_km_s, rho_tol_pct=self.rho_tol_pct,
+                                du_tol=self.du_tol)
+
+    # What the adjoints need from an iterative solver (`sff_jax._autodiff.implicit`).
+    def run(self, params, model, *, guess="lqr", controls0=None, unrolled=False):
+        """The iteration (an `sff_jax._static_programming.mpsp.Run`)."""
+        raise NotImplementedError
+
+    def map_chiefs(self, params: ScenarioParams, model: Model):
+        """The chief's quantities at every (sub-)step of the forward map (independent of U)."""
+        raise NotImplementedError
+
+    def forward_states(self, params: ScenarioParams, model: Model, U, chiefs=None):
+        """Model states X_0…X_N (N+1, n) under U on the map the solve converges on."""
+        raise NotImplementedError
+
+    def jacobian(self, params: ScenarioParams, model: Model, U, chiefs):
+        """J = ∂Y_N/∂U (6, N·3) on that map: 6 reverse passes unless overridden."""
+        return jax.jacrev(lambda u: model.to_hill(
+            self.forward_states(params, model, u, chiefs)[-1], params.dynamics))(U).reshape(
+                6, -1)
+
+    def solve(self, params, model, *, guess, adjoint, verify):
+        controls0 = None
+        if not isinstance(guess, str):
+            controls0 = jnp.asarray(guess, dtype=jnp.float64)
+            if controls0.shape != (params.n_steps, 3):
+                raise ValueError(f"guess has shape {controls0.shape}: need (N, 3) = "
+                                 f"({params.n_steps}, 3)")
+            guess = "lqr"
+        elif guess not in GUESSES:
+            raise ValueError(f"unknown guess {guess!r}: choose one of {', '.join(GUESSES)}, "
+                             "or pass an (N, 3) control history")
+        U, states, status, iterations, history = differentiable_run(
+            self, guess, adjoint, model, params, controls0)
+        hill = jax.vmap(model.to_hill, in_axes=(0, None))(states, params.dynamics)
+        return score(self.label, params, U, hill, status, iterations, history=history,
+                     verify=verify, plant=default_plant(model))
+
+    @property
+    def label(self) -> str:
+        return self.method
+
+
+class MPSP(AbstractIterativeSolver):
+    """Model Predictive Static Programming (thesis ch. 6) on the model discretised by `scheme`:
+    "rk4" (default; classical RK4, control held over the step) or "euler" (the thesis' map,
+    eq. Euler_EQN3). Sensitivities by the backward recursion of eq. b_coeff, update eq.
+    MPSP_CNTRL."""
+
+    scheme: str = eqx.field(static=True, default="rk4")
+    method: ClassVar[str] = "mpsp"
+
+    def __check_init__(self):
+        if self.scheme not in SCHEMES:
+            raise ValueError(f"unknown scheme {self.scheme!r}: choose one of "
+                             f"{', '.join(SCHEMES)}")
+
+    @property
+    def label(self) -> str:
+        return f"mpsp-{self.scheme}"
+
+    def run(self, params, model, *, guess="lqr", controls0=None, unrolled=False):
+        return mpsp_run(params, model, scheme=self.scheme, guess=guess, controls0=controls0,
+                        options=self.options, batch_last=self.batch_last, unrolled=unrolled)
+
+    def map_chiefs(self, params, model):
+        return DiscreteMap(model, self.scheme).chiefs(params.n_steps, params.dynamics,
+                                                      params.dt)
+
+    def forward_states(self, params, model, U, chiefs=None):
+        dyn = params.dynamics
+        x0 = model.initial_state(initial_state(params), dyn)
+        return DiscreteMap(model, self.scheme).rollout(x0, U, dyn, params.dt, chiefs)
+
+    def jacobian(self, params, model, U, chiefs):
+        """The solver's own B_k (eq. b_coeff) at U, as (6, N·3)."""
+        fmap = DiscreteMap(model, self.scheme)
+        states = self.forward_states(params, model, U, chiefs)
+        B = mpsp_sensitivities(fmap, params.dynamics, params.dt, U, states, chiefs)
+        return jnp.moveaxis(B, 1, 0).reshape(6, -1)
+
+
+class GMPSP(AbstractIterativeSolver):
+    """Generalized MPSP (thesis ch. 7): the plant integrated over each control interval
+    (`forward`, default one Dopri8 step), sensitivities from the backward adjoint
+    (`backward`, default one Bosh3 step); "adaptive" for either uses diffrax's adaptive Dopri8
+    with `rtol`/`atol` (the implicit adjoint needs a fixed-step `forward`)."""
+
+    forward: str = eqx.field(static=True, default=FORWARD)
+    backward: str = eqx.field(static=True, default=ADJOINT)
+    rtol: float = eqx.field(static=True, default=1e-12)
+    atol: float = eqx.field(static=True, default=1e-12)
+    method: ClassVar[str] = "gmpsp"
+
+    def __check_init__(self):
+        check_integrations(self.forward, self.backward)
+
+    def run(self, params, model, *, guess="lqr", controls0=None, unrolled=False):
+        return gmpsp_run(params, model, guess=guess, controls0=controls0,
+                         options=self.options, forward=self.forward, backward=self.backward,
+                         rtol=self.rtol, atol=self.atol, batch_last=self.batch_last,
+                         unrolled=unrolled)
+
+    def _fixed_forward(self):
+        if self.forward == "adaptive":
+            raise ValueError("GMPSP(forward='adaptive') has no fixed forward map to "
+                             "differentiate implicitly: use a tableau, or UnrolledAdjoint")
+        return self.forward
+
+    def map_chiefs(self, params, model):
+        return _stage_chiefs(model, params.dynamics, params.n_steps, params.dt,
+                             self._fixed_forward(), False)
+
+    def forward_states(self, params, model, U, chiefs=None):
+        dyn = params.dynamics
+        forward = self._fixed_forward()
+        if chiefs is None:
+            chiefs = self.map_chiefs(params, model)
+        x0 = model.initial_state(initial_state(params), dyn)
+        return fixed_step_rollout(model, dyn, x0, U, params.dt, forward, chiefs)
+
+
+class LQR(AbstractSolver):
+    """Infinite-time LQR tracking (thesis ch. 4), designed on HCW about the design chief, flown
+    closed loop on the model."""
+
+    method: ClassVar[str] = "lqr"
+
+    def solve(self, params, model, *, guess, adjoint, verify):
+        return solve_lqr(params, model=model)
+
+
+class SDRE(AbstractSolver):
+    """Infinite-time SDRE tracking (thesis ch. 5.1), the CARE re-solved every step. `sdc`: the
+    SDC factorisation (1 or 2, thesis Methods I and II); `design`: "nominal" (the design chief)
+    or "plant" (the real plant's chief)."""
+
+    sdc: int = eqx.field(static=True, default=1)
+    design: str = eqx.field(static=True, default="nominal")
+    method: ClassVar[str] = "sdre"
+
+    def __check_init__(self):
+        if self.sdc not in SDC_CHOICES:
+            raise ValueError(f"sdc = {self.sdc!r}: choose 1 or 2")
+        if self.design not in DESIGNS:
+            raise ValueError(f"design {self.design!r}: choose one of {', '.join(DESIGNS)}")
+
+    def solve(self, params, model, *, guess, adjoint, verify):
+        return solve_sdre(params, model=model, sdc=self.sdc, design=self.design)
+
+
+class FiniteSDRE(AbstractSolver):
+    """Finite-time SDRE with the hard terminal constraint (thesis ch. 5.2), Q = 0; `sdc` as
+    for `SDRE`."""
+
+    sdc: int = eqx.field(static=True, default=1)
+    method: ClassVar[str] = "fsdre"
+
+    def __check_init__(self):
+        if self.sdc not in SDC_CHOICES:
+            raise ValueError(f"sdc = {self.sdc!r}: choose 1 or 2")
+
+    def solve(self, params, model, *, guess, adjoint, verify):
+        return solve_fsdre(params, model=model, sdc=self.sdc)
+
+
+class LQRNN(AbstractSolver):
+    """Nominal LQR with the online NN identifier and costate networks (thesis ch. 8).
+    `posing`: NN1's costate posing, "cancel" or "thesis"; `settings`: every hyper-parameter
+    (default `default_lqr_nn_settings(params, posing=posing)`)."""
+
+    posing: str = eqx.field(static=True, default="cancel")
+    settings: LQRNNSettings | None = None
+    method: ClassVar[str] = "lqr-nn"
+
+    def solve(self, params, model, *, guess, adjoint, verify):
+        return solve_lqr_nn(params, model=model, settings=self.settings, posing=self.posing)
+
+
+class IPOPT(AbstractSolver):
+    """The reference peer: CasADi + IPOPT on the RK4-discretised problem (multiple shooting,
+    exact Hessian), on the host; needs the `Scenario` (not traced parameters) and one of the
+    Hill models "hcw", "kepler", "j2". Not jittable or differentiable."""
+
+    method: ClassVar[str] = "ipopt"
+
+
+def _ipopt_solution(scenario: Scenario, model: Model) -> Solution:
+    from sff_jax._solve.ipopt import IPOPT_MODELS, solve_ipopt
+
+    if model.name not in IPOPT_MODELS or not isinstance(model, type(get_model(model.name))):
+        raise ValueError(f"the IPOPT peer writes its own symbolic models: choose one of "
+                         f"{', '.join(IPOPT_MODELS)}, not {model.name!r}")
+    result = solve_ipopt(scenario, model.name)
+    status = Status.CONVERGED if result.status == "Solve_Succeeded" else Status.FAILED
+    return score("ipopt", scenario.params(), jnp.asarray(result.controls),
+                 jnp.asarray(result.states), jnp.asarray(status, dtype=jnp.int32),
+                 result.iterations, info={"ipopt_solve_s": result.solve_s})
+
+
+def default_model_name(solver: AbstractSolver, params) -> str:
+    """The model a solver runs on when none is given: the inertial truth, except for the IPOPT
+    peer (its symbolic models are the Hill ones: "j2" with J2 on, else "kepler")."""
+    if isinstance(solver, IPOPT):
+        j2 = params.j2 if isinstance(params, Scenario) else float(params.dynamics.j2) != 0
+        return "j2" if j2 else "kepler"
+    return "truth"
+
+
+@eqx.filter_jit
+def _compiled_solve(params, solver, model, guess, adjoint, verify):
+    """One compiled program per (solver, model structure, guess kind, adjoint, verify, N):
+    called eagerly it compiles once and is cached; under an outer `jit` it is inlined."""
+    return solver.solve(params, model, guess=guess, adjoint=adjoint, verify=verify)
+
+
+def solve(params: ScenarioParams | Scenario, solver: AbstractSolver, *,
+          model: str | Model | None = None, guess="lqr",
+          adjoint: AbstractAdjoint = DEFAULT_ADJOINT, throw: bool = False,
+          verify: bool = True) -> Solution:
+    """Solve a transfer with `solver` on `model`; the one entry point of every method.
+
+    **Arguments:**
+    - `params`: a `ScenarioParams` (arrays: vmap and differentiate through it) or a `Scenario`
+      (converted with `.params()`).
+    - `solver`: `MPSP(...)`, `GMPSP(...)`, `LQR()`, `SDRE(...)`, `FiniteSDRE(...)`,
+      `LQRNN(...)` or `IPOPT()`.
+    - `model`: a `Model` instance (built-in or your own) or a built-in name ("hcw", "kepler",
+      "j2", "truth"); default the inertial truth ("kepler"/"j2" for IPOPT).
+    - `guess`: MPSP/G-MPSP's starting controls: "lqr" (the LQR tracker flown through the map,
+      default), "zero", or an (N, 3) array (km/s²).
+    - `adjoint`: how `jax.grad` sees an iterative solve: `ImplicitAdjoint()` (default) or
+      `UnrolledAdjoint(iterations=K)`.
+    - `throw`: raise (under jit, an `EquinoxRuntimeError`) unless the solve converged, instead
+      of returning its status.
+    - `verify`: re-simulate the controls on the plant (the truth, or a user model itself);
+      False leaves the truth fields NaN (for timing the solver alone).
+
+    **Returns:** a `Solution`; under `vmap` every array field gains a leading batch axis.
+    """
+    if not isinstance(solver, AbstractSolver):
+        raise TypeError(f"solver must be a solver object such as sff_jax.MPSP(), not "
+                        f"{solver!r}")
+    if not isinstance(adjoint, AbstractAdjoint):
+        raise TypeError(f"adjoint must be ImplicitAdjoint() or UnrolledAdjoint(...), not "
+                        f"{adjoint!r}")
+    model = get_model(default_model_name(solver, params) if model is None else model)
+    if isinstance(solver, IPOPT):
+        if not isinstance(params, Scenario):
+            raise TypeError("IPOPT() runs on the host from the Scenario: pass the Scenario, "
+                            "not its traced parameters")
+        solution = _ipopt_solution(params, model)
+    else:
+        if isinstance(params, Scenario):
+            params = params.params()
+        solution = _compiled_solve(params, solver, model, guess, adjoint, verify)
+    if throw:
+        solution = eqx.error_if(solution, solution.status != Status.CONVERGED,
+                                f"the {solver.method} solve did not converge")
+    return solution

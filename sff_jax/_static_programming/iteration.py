@@ -1,0 +1,168 @@
+"""What MPSP (ch. 6) and G-MPSP (ch. 7) share: the closed-form update and the iteration driver.
+
+Both linearise the terminal output about the current control history, dY_N ≈ Σ B_k dU_k, and
+take the control history of least weighted norm that meets the linearised constraint
+(thesis eq. MPSP_CNTRL): U_k = R_k⁻¹B_kᵀA_λ⁻¹(dY_N − b_λ), A_λ = −Σ B_kR_k⁻¹B_kᵀ,
+b_λ = Σ B_kU_k⁰. They differ only in how the sensitivities B_k are computed.
+
+At a fixed point, dY_N = 0 and U_k = R_k⁻¹B_kᵀν: exactly the KKT conditions of
+min ½ΣU_kᵀR_kU_k subject to Y_N(U) = Y*, so a converged MPSP solve is a stationary point of the
+same problem an NLP solver sees.
+"""
+
+from collections.abc import Callable
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+
+from sff_jax._common import small_linalg as small_linalg
+from sff_jax._common.custom_types import Array, Float
+from sff_jax._common.status import Status
+from sff_jax._scenario.relative_orbit import separation_error_pct
+
+COND_LIMIT = 1e14
+"""Condition number of A_λ beyond which the update is refused (status FAILED)."""
+
+
+class IterationOptions(eqx.Module):
+    """Stopping rules (all must hold): |position part of dY| ≤ `pos_tol_km`, |velocity part|
+    ≤ `vel_tol_km_s`, |%ρ_e| ≤ `rho_tol_pct` (dropped for a target with ρ_d = 0, where %ρ_e is
+    undefined), and the last update changed the controls by
+    ≤ `du_tol` relative (max-norm), so the returned history is the converged one."""
+
+    max_iter: int = eqx.field(static=True, default=30)
+    pos_tol_km: float = eqx.field(static=True, default=1e-9)
+    vel_tol_km_s: float = eqx.field(static=True, default=1e-12)
+    rho_tol_pct: float = eqx.field(static=True, default=1e-6)
+    du_tol: float = eqx.field(static=True, default=1e-8)
+
+
+def closed_form_update(B: Float[Array, "N p m"], U: Float[Array, "N m"], dY: Float[Array, " p"],
+                       r_k: Array) -> tuple[Array, Array]:
+    """One MPSP/G-MPSP update (thesis eq. MPSP_CNTRL) with R_k = r_k·I.
+
+    **Returns:** the new controls (N, m) and cond₁(A_λ) (1-norm condition number).
+    """
+    A_lam = -jnp.einsum("kpm,kqm->pq", B, B) / r_k
+    b_lam = jnp.einsum("kpm,km->p", B, U)
+    nu, cond = small_linalg.solve_and_cond1(A_lam, dY - b_lam)
+    return jnp.einsum("kpm,p->km", B, nu) / r_k, cond
+
+
+def multipliers_last(dY, r_k, A_acc, b_acc):
+    """ν (p, G) of eq. MPSP_CNTRL, A_λν = dY − b with A_λ = −A/r_k, and cond₁(A_λ) (G,)."""
+    A_lam = jnp.moveaxis(-A_acc / r_k, -1, 0)  # (G, p, p)
+    rhs = jnp.moveaxis(dY - b_acc, -1, 0)
+    nu, cond = jax.vmap(small_linalg.solve_and_cond1)(A_lam, rhs)
+    return jnp.moveaxis(nu, 0, -1), cond
+
+
+def closed_form_update_last(B, dY, r_k, A_acc, b_acc):
+    """The closed-form update (thesis eq. MPSP_CNTRL) from the accumulated sums, batch last.
+
+    `B` (N, p, m, G) sensitivities, `dY` (p, G), `r_k` (G,), `A_acc` (p, p, G) = Σ_k B_kB_kᵀ,
+    `b_acc` (p, G) = Σ_k B_kU_k. **Returns:** U_new (N, m, G), cond₁(A_λ) (G,).
+    """
+    nu, cond = multipliers_last(dY, r_k, A_acc, b_acc)
+    return (B * nu[None, :, None, :]).sum(axis=1) / r_k, cond
+
+
+class IterationResult(eqx.Module):
+    controls: Array
+    model_states: Array
+    status: Array
+    iterations: Array
+    history: dict
+
+
+def iterate(U0: Float[Array, "N m ..."], evaluate: Callable, update: Callable,
+            target: Float[Array, "p ..."], dt: Array, options: IterationOptions,
+            unrolled: bool = False) -> IterationResult:
+    """Run the MPSP iteration from the guess `U0`.
+
+    `evaluate(U) -> (model states, Y_N (p,))` simulates the method's model;
+    `update(U, model_states, dY) -> (U_new (N, m), cond(A_λ))` is the method's sensitivities
+    followed by `closed_form_update`. History (length `max_iter` + 1, entry 0
+    the guess, NaN past the last iterate): `dY_pos_km`, `dY_vel_km_s`, `rho_error_pct`,
+    `effort` (∫|U|²dt) of each evaluated iterate.
+
+    Every array may carry trailing batch axes G (one scenario: none): then `U0` is (N, m, G),
+    `target` and Y_N (p, G), `dt` and cond (G,), the history (max_iter + 1, G), and each
+    scenario stops on its own rules (its carry frozen once it is done, as `vmap` of this
+    function would do) while the loop runs until every scenario is done. This is how the
+    batch-last MPSP kernels run the whole iteration on a chunk of scenarios
+    (`sff_jax._static_programming.batch_last.batched_iterations`).
+
+    `unrolled=True` runs the same body as a `lax.scan` of exactly `max_iter` steps, each
+    scenario's carry frozen once it is done: the same stopping rules, statuses and history as
+    the `while_loop`, in a form reverse mode differentiates (the unrolled adjoint).
+    """
+    n_hist = options.max_iter + 1
+    batch = U0.shape[2:]
+    nan = jnp.full((n_hist, *batch), jnp.nan)
+    slots = jnp.arange(n_hist).reshape((n_hist,) + (1,) * len(batch))
+
+    def norm(v):  # over the leading (component) axis
+        return jnp.linalg.norm(v, axis=0)
+
+    def rho_pct(Y):
+        return separation_error_pct(Y[0::2], target[0::2])
+
+    rendezvous = norm(target[0::2]) == 0  # %ρ_e undefined: the position tolerance decides
+
+    def record(hist, i, dY, Y, U):
+        new = {"dY_pos_km": norm(dY[0::2]), "dY_vel_km_s": norm(dY[1::2]),
+               "rho_error_pct": rho_pct(Y), "effort": jnp.sum(U**2, axis=(0, 1)) * dt}
+        return {k: jnp.where(slots == i, new[k], hist[k]) for k in hist}
+
+    states0, Y0 = evaluate(U0)
+    hist0 = record({k: nan for k in ("dY_pos_km", "dY_vel_km_s", "rho_error_pct", "effort")},
+                   0, Y0 - target, Y0, U0)
+
+    def converged(dY, Y, du):
+        return ((norm(dY[0::2]) <= options.pos_tol_km)
+                & (norm(dY[1::2]) <= options.vel_tol_km_s)
+                & (rendezvous | (jnp.abs(rho_pct(Y)) <= options.rho_tol_pct))
+                & (du <= options.du_tol))
+
+    def running(carry):
+        _, _, _, _, i, done, _, _ = carry
+        return (~done) & (i < options.max_iter)
+
+    def body(carry):
+        U, states, Y, du, i, _, status, hist = carry
+        dY = Y - target
+        U_new, cond_num = update(U, states, dY)
+        bad_update = ~(cond_num < COND_LIMIT) | ~jnp.all(jnp.isfinite(U_new), axis=(0, 1))
+        U_new = jnp.where(bad_update, U, U_new)
+        states_new, Y_new = evaluate(U_new)
+        diverged = ~jnp.all(jnp.isfinite(Y_new), axis=0)
+        du_new = (jnp.max(jnp.abs(U_new - U), axis=(0, 1))
+                  / jnp.maximum(jnp.max(jnp.abs(U_new), axis=(0, 1)), 1e-300))
+        i_new = i + 1
+        hist = record(hist, i_new, Y_new - target, Y_new, U_new)
+        done_ok = converged(Y_new - target, Y_new, du_new)
+        status = jnp.where(bad_update, Status.FAILED,
+                           jnp.where(diverged, Status.DIVERGED,
+                                     jnp.where(done_ok, Status.CONVERGED,
+                                               Status.MAX_ITERATIONS))).astype(jnp.int32)
+        done = bad_update | diverged | done_ok
+        new = (U_new, states_new, Y_new, du_new, i_new, done, status, hist)
+        if not batch and not unrolled:
+            return new
+        # A batch: scenarios already done keep their carry (trailing batch axes broadcast).
+        active = running(carry)
+        return jax.tree.map(lambda n, o: jnp.where(active, n, o), new, carry)
+
+    init = (U0, states0, Y0, jnp.full(batch, jnp.inf), jnp.broadcast_to(jnp.asarray(0), batch),
+            jnp.zeros(batch, dtype=bool),
+            jnp.full(batch, Status.MAX_ITERATIONS, dtype=jnp.int32), hist0)
+    if unrolled:
+        final, _ = jax.lax.scan(lambda carry, _: (body(carry), None), init, None,
+                                length=options.max_iter)
+    else:
+        final = jax.lax.while_loop(lambda carry: jnp.any(running(carry)), body, init)
+    U, states, _, _, i, _, status, hist = final
+    return IterationResult(controls=U, model_states=states, status=status, iterations=i,
+                           history=hist)

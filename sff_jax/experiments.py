@@ -1,0 +1,9 @@
+"""Studies built on the library, outside its core: the chapter-8 comparison table and the
+optax design study of the final phase (notebooks 05 and 06)."""
+
+from sff_jax._experiments.chapter8 import CASES as CHAPTER8_CASES
+from sff_jax._experiments.chapter8 import chapter8_comparison
+from sff_jax._experiments.design import PhaseDesign, grid_final_phase, optimise_final_phase
+
+__all__ = ["CHAPTER8_CASES", "chapter8_comparison", "PhaseDesign", "grid_final_phase",
+           "optimise_final_phase"]
