@@ -25,7 +25,7 @@ from sff_jax._control.closed_loop import solve_fsdre, solve_lqr, solve_sdre
 from sff_jax._control.lqr_nn.controller import LQRNNSettings, solve_lqr_nn
 from sff_jax._control.sdre import DESIGNS
 from sff_jax._dynamics.discrete import SCHEMES, DiscreteMap
-from sff_jax._dynamics.model import Model, default_plant, get_model
+from sff_jax._dynamics.model import Model, default_plant, get_model, is_builtin
 from sff_jax._scenario.params import ScenarioParams
 from sff_jax._scenario.relative_orbit import initial_state
 from sff_jax._scenario.scenario import Scenario
@@ -276,7 +276,7 @@ class IPOPT(AbstractSolver):
 def _ipopt_solution(scenario: Scenario, model: Model) -> Solution:
     from sff_jax._solve.ipopt import IPOPT_MODELS, solve_ipopt
 
-    if model.name not in IPOPT_MODELS or not isinstance(model, type(get_model(model.name))):
+    if not (is_builtin(model) and model.name in IPOPT_MODELS):
         raise ValueError(f"the IPOPT peer writes its own symbolic models: choose one of "
                          f"{', '.join(IPOPT_MODELS)}, not {model.name!r}")
     result = solve_ipopt(scenario, model.name)
