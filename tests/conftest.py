@@ -8,6 +8,15 @@ kernel starts (they inherit `JAX_COMPILATION_CACHE_DIR`) and deletes it at the e
 never reads programs compiled by an earlier one. A `JAX_COMPILATION_CACHE_DIR` you set yourself
 is used as it is and left in place.
 
+The suite compiles with XLA's backend optimisation level 0 (`TEST_XLA_FLAG`, added to
+`XLA_FLAGS` before JAX starts, inherited by the workers, the CLI subprocesses and the notebook
+kernels, except those of the run-bound notebooks in tests/test_notebooks.py): the suite is
+dominated by compiling many programs once each, and level 0 halves compile time here (an
+MPSP-RK4 solve on the truth plant: 15.4 s -> 7.7 s; it then runs ~2.5x slower) while leaving
+the arithmetic the same. `tests/test_compile_options.py` checks, in a subprocess with the
+shipped flags alone, that solves agree with level 0 to rounding. Set
+`SFF_JAX_TEST_SHIPPED_XLA=1` to run the whole suite with the shipped flags instead.
+
 Tests marked `slow` (over a minute each here) and the notebooks start first, shared between the
 workers: with `--dist worksteal` the workers then end on short tests and finish together,
 instead of one idling while the other runs a long test that happened to be collected last.
@@ -18,6 +27,10 @@ import shutil
 import tempfile
 
 _IS_WORKER = "PYTEST_XDIST_WORKER" in os.environ
+TEST_XLA_FLAG = "--xla_backend_optimization_level=0"
+if os.environ.get("SFF_JAX_TEST_SHIPPED_XLA") != "1" and \
+        "xla_backend_optimization_level" not in os.environ.get("XLA_FLAGS", ""):
+    os.environ["XLA_FLAGS"] = f"{os.environ.get('XLA_FLAGS', '')} {TEST_XLA_FLAG}".strip()
 _OWN_CACHE = None
 if not _IS_WORKER and not os.environ.get("JAX_COMPILATION_CACHE_DIR"):
     _OWN_CACHE = tempfile.mkdtemp(prefix="sff_jax_test_xla_cache_")
