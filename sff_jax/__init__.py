@@ -8,7 +8,9 @@ single functions and to prefer 512-bit vectors (opt out with `SFF_JAX_KEEP_XLA_F
 The public API is what `__all__` lists, grouped as the README groups it: solving, models and
 simulation, scenarios, orbits and constants, control building blocks, gradients, sweeps. The
 implementation lives in private subpackages (`_dynamics`, `_scenario`, `_control`,
-`_static_programming`, `_solve`, `_autodiff`, `_batch`, `_cli`), re-exported here.
+`_static_programming`, `_solve`, `_autodiff`, `_batch`, `_cli`), re-exported here. Two public
+submodules sit beside it: `sff_jax.experiments` (the thesis' studies) and `sff_jax.figures`
+(the figure helpers the notebooks use; needs matplotlib).
 """
 from sff_jax._runtime.xla_flags import configure_xla_flags as _configure_xla_flags
 
@@ -41,6 +43,7 @@ from sff_jax._control.lqr_nn.controller import default_settings as default_lqr_n
 from sff_jax._control.lqr_nn.controller import simulate_lqr_nn as simulate_lqr_nn
 from sff_jax._control.lqr_nn.lyapunov import lyapunov_check as lyapunov_check
 from sff_jax._control.sdc import HILL_B as HILL_B
+from sff_jax._control.sdc import SDC_FORMS as SDC_FORMS
 from sff_jax._control.sdc import sdc_matrix as sdc_matrix
 from sff_jax._control.sdre import sdre_tracker as sdre_tracker
 from sff_jax._dynamics.discrete import DiscreteMap as DiscreteMap
@@ -116,7 +119,7 @@ __all__ = [
     "R_EARTH_KM", "J2_EARTH",
     # control building blocks
     "solve_care", "hcw_matrix", "lqr_tracker", "tracking_target", "sdre_tracker", "sdc_matrix",
-    "HILL_B",
+    "HILL_B", "SDC_FORMS",
     "LQRNNSettings", "default_lqr_nn_settings", "simulate_lqr_nn", "lyapunov_check",
     # gradients
     "check_gradient", "GradientCheck", "solve_gradient",

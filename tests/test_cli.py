@@ -134,6 +134,10 @@ def test_solve_table_and_option_errors(capsys):
     assert status == 0 and "terminal position error" in out and "converged" in out
     status, _, err = _run(capsys, "solve", "--method", "lqr", "--sdc", "2")
     assert status == 2 and "--sdc applies to" in err
+    status, _, err = _run(capsys, "solve", "--method", "fsdre", "--integral")
+    assert status == 2 and "--integral applies to sdre" in err
+    status, _, err = _run(capsys, "solve", "--method", "sdre", "--sdc", "3")
+    assert status == 2 and "invalid choice" in err and "1-j2" in err
     status, _, err = _run(capsys, "solve", "--method", "nope")
     assert status == 2 and "invalid choice" in err
 

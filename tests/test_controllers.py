@@ -9,9 +9,18 @@ import scipy.linalg as sla
 
 import sff_jax as sj
 from sff_jax._control.finite_sdre import finite_sdre
-from sff_jax._control.sdc import psi, sdc_method1, sdc_method2
-from sff_jax._control.sdre import settling_time
-from sff_jax._dynamics.hill_models import kepler
+from sff_jax._control.sdc import (
+    j2_sdc_block,
+    psi,
+    sdc_form,
+    sdc_matrix,
+    sdc_method1,
+    sdc_method1_j2,
+    sdc_method2,
+    sdc_method2_thesis,
+)
+from sff_jax._control.sdre import integral_augmented, settling_time
+from sff_jax._dynamics.hill_models import differential_j2_acceleration, kepler, keplerian_chief
 
 MU = sj.MU_EARTH_KM3_S2
 
@@ -104,6 +113,65 @@ def test_sdc_method2_is_guarded_at_x_zero():
     assert np.all(np.isfinite(A))
 
 
+@pytest.mark.parametrize("name", ["thesis-mpsp-j2", "thesis-gmpsp-j2"])
+@pytest.mark.parametrize("scale_km", [0.01, 1.0, 100.0, 1000.0])
+def test_sdc_j2_form_reproduces_the_j2_model(name, scale_km):
+    """A(X)X of the form "1-j2" equals the J2 model's field (kepler + differential J2) to
+    round-off, on the J2 presets (e = 0.15 and 0.1, i = 60°) from 10 m to 1000 km."""
+    params = sj.get_scenario(name).params().dynamics
+    states = _random_states(5, scale_km)
+    ts = 53.0 * jnp.arange(len(states))
+    f = jax.vmap(lambda t, X: sj.MODELS["j2"].vector_field(t, X, jnp.zeros(3), params))(ts,
+                                                                                     states)
+    AX = jax.vmap(lambda t, X: sdc_method1_j2(t, X, params) @ X)(ts, states)
+    for a, b in zip(np.asarray(AX), np.asarray(f), strict=True):
+        np.testing.assert_allclose(a, b, rtol=1e-12, atol=1e-15 * np.abs(b).max())
+    # the J2 block alone against the differential J2 acceleration it factorises. The reference
+    # is a difference of two J2 accelerations of size |a_J2(r_c)|, so it carries ~1e-16 of
+    # that in rounding whatever the separation: compared absolutely on that scale, and
+    # relatively to 1e-13 (the quadrature's error, ~1e-15 at 1000 km)
+    Grho = jax.vmap(lambda t, X: j2_sdc_block(t, X, params) @ X[0::2])(ts, states)
+    ref = jax.vmap(lambda t, X: differential_j2_acceleration(t, X, params))(ts, states)
+    a_j2 = 1.5 * float(params.j2 * params.mu * params.r_e**2) / float(params.a) ** 4
+    np.testing.assert_allclose(Grho, ref, rtol=1e-13, atol=2e-15 * a_j2)
+
+
+def test_sdc_j2_form_without_j2_is_method1():
+    params = sj.get_scenario("thesis-sdre-inf").params().dynamics
+    assert float(params.j2) == 0.0
+    X = jnp.asarray(_random_states(6, 10.0, count=1)[0])
+    np.testing.assert_array_equal(sdc_matrix("1-j2", 11.0, X, params),
+                                  sdc_matrix("1", 11.0, X, params))
+
+
+def test_sdc_method2_printed_uses_the_chief_rates():
+    """The printed Method II (ν̇(t), r_c(t)) equals the circular one on a circular chief and
+    differs on an eccentric one, where neither is exact."""
+    X = jnp.asarray(_random_states(7, 10.0, count=1)[0])
+    circ = sj.get_scenario("thesis-fsdre-e0").params().dynamics
+    np.testing.assert_allclose(sdc_method2_thesis(300.0, X, circ), sdc_method2(300.0, X, circ),
+                               rtol=1e-13, atol=1e-20)
+    ecc = sj.get_scenario("thesis-fsdre-e015").params().dynamics
+    r_c, nu_dot, *_ = keplerian_chief(300.0, ecc)
+    A = sdc_method2_thesis(300.0, X, ecc)
+    np.testing.assert_allclose(A[1, 3], 2 * nu_dot, rtol=1e-15)
+    assert abs(float(A[1, 3]) - 2 * float(ecc.mean_motion)) > 1e-3 * float(A[1, 3])
+    f = kepler(300.0, X, jnp.zeros(3), ecc)
+    assert float(jnp.abs(A @ X - f).max()) > 1e-6 * float(jnp.abs(f).max())
+    del r_c
+
+
+def test_sdc_form_names():
+    assert [sdc_form(v) for v in (1, 2, "1", "2", "1-j2", "2-thesis")] == \
+        ["1", "2", "1", "2", "1-j2", "2-thesis"]
+    for bad in (3, "3", True, None, "1j2"):
+        with pytest.raises(ValueError, match="choose one of 1, 1-j2, 2, 2-thesis"):
+            sdc_form(bad)
+    with pytest.raises(ValueError, match="choose one of"):
+        sj.SDRE(sdc=3)
+    assert sj.SDRE(sdc=2) == sj.SDRE(sdc="2")
+
+
 def test_psi_is_smooth_through_zero_and_matches_its_series():
     xi = np.linspace(-1e-3, 1e-3, 2001)
     # ψ = Σ_{k≥1} c_k ξ^{k−1}/1.5 with (1 − ξ)^{-3/2} = Σ c_k ξ^k, c_k = c_{k−1}(k + ½)/k.
@@ -132,6 +200,18 @@ def test_sdre_method1_beats_method2_and_lqr_on_an_eccentric_chief():
     assert int(one.status) == sj.Status.CONVERGED
 
 
+@pytest.mark.parametrize("name", ["thesis-mpsp-j2", "thesis-gmpsp-j2"])
+def test_sdre_with_the_j2_sdc_model_converges_on_the_j2_presets(name):
+    """The SDRE whose SDC model includes J2 (form "1-j2"): every CARE solved (residual
+    ≤ 1e-10) on the truth plant with J2, tracking within 5 m of the final orbit at t_f."""
+    p = sj.get_scenario(name).params()
+    assert float(p.dynamics.j2) > 0
+    sol = sj.solve(p, sj.SDRE(sdc="1-j2"))
+    assert int(sol.status) == sj.Status.CONVERGED
+    assert float(sol.info["care_max_residual"]) <= 1e-10
+    assert _pos(sol.terminal_error) < 5e-3
+
+
 def test_sdre_settling_time_grows_with_r_in_one_vmapped_call():
     """Thesis label COMP_R: R = 1e8 … 1e11, one batched solve."""
     base = sj.get_scenario("thesis-sdre-inf")
@@ -145,6 +225,55 @@ def test_sdre_settling_time_grows_with_r_in_one_vmapped_call():
     assert np.all(np.diff(np.asarray(sols.delta_v)) < 0)  # and the effort falls
     single = sj.solve(base.replace(r_weight=1e10).params(), sj.SDRE(), model="kepler")
     assert float(single.info["settling_time_s"]) == settle[2]
+
+
+class _BiasedKepler(sj.Model):
+    """Model 2 plus a constant Hill-frame acceleration (km/s²) no controller here models."""
+
+    bias: jax.Array
+
+    def chief(self, t, params):
+        return sj.MODELS["kepler"].chief(t, params)
+
+    def field(self, chief, x, U, params):
+        return sj.MODELS["kepler"].field(chief, x, U + self.bias, params)
+
+
+def test_integral_sdre_removes_the_error_of_a_constant_disturbance():
+    """Thesis eq. 27: integral action on the position error. Against a constant along-track
+    disturbance of 2e-8 km/s² the SDRE (Method I, with its feed-forward; thesis-sdre-inf over
+    6000 s sampled every 5 s) settles ~0.8 m off the tracked orbit; with integral action the
+    offset goes (the error falls ~16×, below the 0.25 m the same SDRE keeps with no
+    disturbance at this sampling)."""
+    p = sj.get_scenario("thesis-sdre-inf").replace(tf_s=6000.0, dt_s=5.0).params()
+    plant = _BiasedKepler(bias=jnp.array([0.0, 2e-8, 0.0]))
+    x_d = np.asarray(jax.vmap(sj.tracking_target(p).state)(p.times))
+    tail = {}
+    for integral in (False, True):
+        sol = sj.solve(p, sj.SDRE(integral=integral), model=plant, verify=False)
+        assert int(sol.status) == sj.Status.CONVERGED
+        err = np.linalg.norm((np.asarray(sol.states) - x_d)[:, 0::2], axis=1)
+        tail[integral] = err[-400:].mean()  # the last third of the run
+    assert tail[False] > 5e-4
+    assert tail[True] < tail[False] / 10
+    assert tail[True] < 1e-4
+
+
+def test_integral_of_the_whole_state_is_not_stabilisable():
+    """Why the integral acts on the position error only: with ∫(X − X_d)dt over all six states
+    (eq. 27 as printed) the CARE has no stabilising solution, with the three positions it has."""
+    p = sj.get_scenario("thesis-sdre-inf").params()
+    X = sj.initial_state(p)
+    A = sdc_matrix("1", 0.0, X, p.dynamics)
+    Q, R = jnp.eye(6), p.r_weight * jnp.eye(3)
+    A6 = jnp.block([[A, jnp.zeros((6, 6))], [jnp.eye(6), jnp.zeros((6, 6))]])
+    B6 = jnp.concatenate([sj.HILL_B, jnp.zeros((6, 3))])
+    full = sj.solve_care(A6, B6, jnp.eye(12), R)
+    assert int(full.status) == sj.Status.FAILED
+    A3, B3, Q3 = integral_augmented(A, Q, 1e-5 * jnp.eye(3))
+    positions = sj.solve_care(A3, B3, Q3, R)
+    assert int(positions.status) == sj.Status.CONVERGED
+    assert float(positions.residual) < 1e-10
 
 
 def test_settling_time_definition():
@@ -167,6 +296,18 @@ def test_finite_sdre_method1_meets_the_terminal_constraint(name):
     assert int(sol.status) == sj.Status.CONVERGED
     u = np.linalg.norm(np.asarray(sol.controls), axis=1)
     assert u[-10:].max() <= 1.5 * u[:-10].max()  # the last steps do not blow up
+
+
+def test_finite_sdre_freezing_the_last_plans_is_less_accurate():
+    """The figure of `sff_jax._control.finite_sdre`'s docstring: re-planning to the last step
+    ends 6.8e-8 km from the target on thesis-fsdre-e015, following the last plan open loop over
+    5 steps 3.9e-7 km (so `freeze_steps` defaults to 0)."""
+    from sff_jax._control.closed_loop import solve_fsdre
+
+    p = sj.get_scenario("thesis-fsdre-e015").params()
+    every = _pos(solve_fsdre(p, sdc=1).terminal_error)
+    frozen = _pos(solve_fsdre(p, sdc=1, freeze_steps=5).terminal_error)
+    assert round(every, 9) == 6.8e-8 and round(frozen, 8) == 3.9e-7
 
 
 def test_finite_sdre_method1_beats_method2_widely_on_e015():

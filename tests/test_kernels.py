@@ -43,10 +43,11 @@ def test_batch_last_kernel_equals_plain_vmap_with_padding(monkeypatch, scheme):
     # Same iterates, NaN past each scenario's last one. A residual Y − Y* of states ~10² km
     # carries ~1e-14 km of rounding, so the residual entries are compared to 1e-12 km (and
     # 1e-15 km/s, 1e-10 %): far below the stopping tolerances, at the scale of the states.
-    atol = {"dY_pos_km": 1e-12, "dY_vel_km_s": 1e-15, "rho_error_pct": 1e-10, "effort": 0.0}
+    atol = {"rho_error_pct": 1e-10, "effort": 0.0}
     for key, values in plain.history.items():
+        tol = atol.get(key, 1e-12 if key.endswith("_km") else 1e-15)  # km, km/s
         np.testing.assert_array_equal(np.isnan(fast.history[key]), np.isnan(values))
-        np.testing.assert_allclose(fast.history[key], values, rtol=1e-9, atol=atol[key])
+        np.testing.assert_allclose(fast.history[key], values, rtol=1e-9, atol=tol)
 
 
 def test_iterate_with_a_trailing_batch_axis_stops_each_scenario_on_its_own():

@@ -37,12 +37,13 @@ def test_mpsp_rk4_equals_ipopt_optimum_and_reaches_target_on_truth(name):
     ipopt = solve_ipopt(scenario, "kepler")
     assert ipopt.status == "Solve_Succeeded"
     assert int(mpsp.status) == sj.Status.CONVERGED
-    assert abs(float(mpsp.effort) - ipopt.effort) <= 1e-6 * ipopt.effort
+    # the bounds the README publishes: effort to IPOPT's 1e-10 relative, truth error 1e-11 km
+    assert abs(float(mpsp.effort) - ipopt.effort) <= 1e-10 * ipopt.effort
     # Optimised on the inertial model itself, the controls hit the target on the truth plant.
     on_truth = sj.solve(p, sj.MPSP(scheme="rk4"), model="truth")
     assert int(on_truth.status) == sj.Status.CONVERGED
-    assert _pos(on_truth.terminal_error) <= 1e-6
-    assert abs(float(on_truth.effort) - ipopt.effort) <= 1e-6 * ipopt.effort
+    assert _pos(on_truth.terminal_error) <= 1e-11
+    assert abs(float(on_truth.effort) - ipopt.effort) <= 1e-10 * ipopt.effort
 
 
 @pytest.mark.parametrize("name", ["thesis-mpsp-ecc", "thesis-mpsp-100km", "own-e040-rho80"])
@@ -52,8 +53,9 @@ def test_gmpsp_equals_mpsp_rk4_and_converges_fast(name):
     gmpsp = sj.solve(p, sj.GMPSP(), model="truth")
     assert int(gmpsp.status) == sj.Status.CONVERGED
     assert int(gmpsp.iterations) <= 10
-    assert abs(float(gmpsp.effort) - float(mpsp.effort)) <= 1e-5 * float(mpsp.effort)
-    assert _pos(gmpsp.terminal_error) <= 1e-6
+    # the README's bounds: G-MPSP's effort is MPSP-RK4's to 1e-12, truth error <= 1e-11 km
+    assert abs(float(gmpsp.effort) - float(mpsp.effort)) <= 1e-12 * float(mpsp.effort)
+    assert _pos(gmpsp.terminal_error) <= 1e-11
 
 
 def test_mpsp_euler_converges_in_its_own_model_and_reports_the_truth_error():

@@ -1,6 +1,9 @@
 """Notebook harness: every notebook in notebooks/ runs top to bottom without an error.
 
-Later notebooks plug in by being added to the folder. Set SFF_JAX_SKIP_NOTEBOOKS=1 to skip them
+The notebooks are stored without outputs, so every table and figure a reader sees comes from
+running the code on main (here, and in CI); their cells assert the claims their prose makes,
+and the numbers the prose states are recomputed by tests/test_thesis_tables.py. Later
+notebooks plug in by being added to the folder. Set SFF_JAX_SKIP_NOTEBOOKS=1 to skip them
 locally; CI runs them.
 """
 
@@ -9,9 +12,16 @@ from pathlib import Path
 
 import nbformat
 import pytest
+from conftest import TEST_XLA_FLAG
 from nbclient import NotebookClient
 
 NOTEBOOKS = sorted((Path(__file__).resolve().parents[1] / "notebooks").glob("*.ipynb"))
+
+RUN_BOUND = {"02_lqr_sdre", "04_sweeps", "06_lqr_nn"}
+"""Notebooks whose time is spent running compiled code (SDREs re-solving a CARE every step,
+sweeps, the chapter-8 closed loops) rather than compiling it: their kernels get the shipped XLA
+flags, without the suite's optimisation level 0 (tests/conftest.py), which would slow them
+2–5× here."""
 
 
 @pytest.mark.notebook
@@ -22,10 +32,25 @@ def test_notebook_executes(path):
     nb = nbformat.read(path, as_version=4)
     client = NotebookClient(nb, timeout=900, kernel_name="python3",
                             resources={"metadata": {"path": str(path.parent)}})
-    client.execute()
+    flags = os.environ.get("XLA_FLAGS")
+    if path.stem in RUN_BOUND and flags is not None:  # the kernel inherits the environment
+        os.environ["XLA_FLAGS"] = flags.replace(TEST_XLA_FLAG, "").strip()
+    try:
+        client.execute()
+    finally:
+        if flags is not None:
+            os.environ["XLA_FLAGS"] = flags
     errors = [o for c in nb.cells if c.cell_type == "code" for o in c.get("outputs", [])
               if o.get("output_type") == "error"]
     assert not errors
+
+
+@pytest.mark.parametrize("path", NOTEBOOKS, ids=[p.stem for p in NOTEBOOKS])
+def test_notebook_is_stored_without_outputs(path):
+    nb = nbformat.read(path, as_version=4)
+    stale = [i for i, c in enumerate(nb.cells)
+             if c.cell_type == "code" and (c.get("outputs") or c.get("execution_count"))]
+    assert not stale, f"{path.name}: cells {stale} carry outputs; clear them before committing"
 
 
 def test_there_is_a_notebook_to_run():

@@ -252,7 +252,7 @@ def stack_params(scenarios: list[Scenario]):
 
 def batch_solver(method: str, base: Scenario, *, model: str | None = None,
                  scheme: str | None = None, guess: str | None = None,
-                 max_iter: int | None = None, sdc: int | None = None,
+                 max_iter: int | None = None, sdc: int | str | None = None,
                  design: str | None = None, posing: str | None = None):
     """`jit(vmap(solve))` of `method` with its options: one compiled function for every chunk
     of the sweep (same chunk size and grid)."""

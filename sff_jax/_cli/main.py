@@ -257,6 +257,7 @@ def _cmd_solve(args) -> int:
     options = {"model": model}
     for flag, key, applies in (("--sdc", "sdc", "sdre and fsdre"),
                                ("--design", "design", "sdre"),
+                               ("--integral", "integral", "sdre"),
                                ("--posing", "posing", "lqr-nn"),
                                ("--scheme", "scheme", "mpsp"),
                                ("--guess", "guess", "mpsp and gmpsp")):
@@ -300,7 +301,7 @@ def _cmd_solve(args) -> int:
         "n_steps": scenario.n_steps, "dt_s": scenario.dt_s,
         "info": {k: float(v) for k, v in sol.info.items()},
     }
-    for key in ("sdc", "design", "posing", "scheme", "guess"):
+    for key in ("sdc", "design", "integral", "posing", "scheme", "guess"):
         if key in options:
             record[key] = options[key]
     if args.method == "lqr-nn":
@@ -577,6 +578,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", action="store_true", help="print one JSON document")
     p.set_defaults(func=_cmd_simulate)
 
+    from sff_jax._control.sdc import SDC_FORMS
     from sff_jax._solve.timed import METHODS
 
     p = sub.add_parser("solve", epilog=EXIT_STATUSES,
@@ -587,9 +589,13 @@ def build_parser() -> argparse.ArgumentParser:
                    help="; ".join(f"{m.name}: {m.description}" for m in METHODS.values()))
     _add_scenario_args(p)
     _add_solver_args(p)
-    p.add_argument("--sdc", type=int, choices=(1, 2), default=None,
-                   help="SDC factorisation for sdre/fsdre: 1 (eccentric, default) or 2 "
-                   "(circular)")
+    p.add_argument("--sdc", choices=SDC_FORMS, default=None,
+                   help="SDC factorisation for sdre/fsdre: 1 (thesis Method I, exact on an "
+                   "eccentric Keplerian chief; default), 1-j2 (Method I with the J2 SDC model), "
+                   "2 (Method II, circular chief) or 2-thesis (Method II as printed, with the "
+                   "chief's nu-dot(t) and r_c(t))")
+    p.add_argument("--integral", action="store_true", default=None,
+                   help="sdre: integral action on the position error (thesis eq. 27)")
     _add_controller_args(p)
     p.add_argument("--controls-out", metavar="FILE.csv",
                    help="write the control history (t_s,ux,uy,uz; km/s^2, Hill frame)")

@@ -44,19 +44,22 @@ def solve_lqr(params: ScenarioParams, *, model: str | Model = "truth") -> Soluti
 
 
 @eqx.filter_jit
-def solve_sdre(params: ScenarioParams, *, sdc: int = 1, model: str | Model = "truth",
+def solve_sdre(params: ScenarioParams, *, sdc: int | str = "1", model: str | Model = "truth",
                feedforward: bool = True, settle_tol_km: float | None = None,
-               design: str = "nominal") -> Solution:
+               design: str = "nominal", integral: bool = False,
+               integral_weight: float | None = None) -> Solution:
     """Infinite-time SDRE tracking (thesis chapter 5.1), CARE re-solved every step, closed
     loop on `model` over the scenario's N steps. `design="plant"` gives the SDC model the
-    real plant's chief (full model knowledge, as the SDRE of thesis chapter 8; still no J2 in
-    the SDC matrix).
+    real plant's chief (full model knowledge, as the SDRE of thesis chapter 8; J2 in the SDC
+    matrix with `sdc="1-j2"`). `integral`, `integral_weight`: integral action (see
+    `sdre_tracker`).
 
     `info`: `settling_time_s` (first time after which the position tracking error stays within
     `settle_tol_km`, default 1% of the final ρ; +inf if never), `care_max_residual`.
     """
     model = get_model(model)
-    controller = sdre_tracker(params, sdc=sdc, feedforward=feedforward, design=design)
+    controller = sdre_tracker(params, sdc=sdc, feedforward=feedforward, design=design,
+                              integral=integral, integral_weight=integral_weight)
     traj, record, status = _run(controller, SDRETracker.initial_state(), params, model,
                                 params.n_steps)
     tol = 0.01 * params.final.rho if settle_tol_km is None else settle_tol_km
@@ -66,7 +69,7 @@ def solve_sdre(params: ScenarioParams, *, sdc: int = 1, model: str | Model = "tr
 
 
 @eqx.filter_jit
-def solve_fsdre(params: ScenarioParams, *, sdc: int = 1, model: str | Model = "truth",
+def solve_fsdre(params: ScenarioParams, *, sdc: int | str = "1", model: str | Model = "truth",
                 freeze_steps: int = 0) -> Solution:
     """Finite-time SDRE with the hard terminal constraint (thesis chapter 5.2), Q = 0,
     R = r·I₃, closed loop on `model`."""

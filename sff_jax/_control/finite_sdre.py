@@ -29,7 +29,7 @@ from jax.scipy.linalg import expm
 from sff_jax._common.custom_types import Array, Control, Float, HillState, Scalar, ScalarLike
 from sff_jax._common.status import Status
 from sff_jax._control.lqr import weight_matrices
-from sff_jax._control.sdc import HILL_B, sdc_matrix
+from sff_jax._control.sdc import HILL_B, sdc_form, sdc_matrix
 from sff_jax._scenario.params import DynamicsParams, ScenarioParams
 from sff_jax._scenario.relative_orbit import target_state
 
@@ -67,7 +67,7 @@ class FiniteSDREController(eqx.Module):
     dt: Scalar
     Q: Float[Array, "6 6"]
     R: Float[Array, "3 3"]
-    sdc: int = eqx.field(static=True, default=1)
+    sdc: str = eqx.field(static=True, default="1", converter=sdc_form)
     freeze_steps: int = eqx.field(static=True, default=0)
 
     def hamiltonian(self, t: ScalarLike, X: HillState) -> Float[Array, "12 12"]:
@@ -101,7 +101,7 @@ class FiniteSDREController(eqx.Module):
                          status=jnp.array(Status.CONVERGED, dtype=jnp.int32))
 
 
-def finite_sdre(params: ScenarioParams, sdc: int = 1, freeze_steps: int = 0,
+def finite_sdre(params: ScenarioParams, sdc: int | str = "1", freeze_steps: int = 0,
                 q_weight: ScalarLike = 0.0) -> FiniteSDREController:
     """The chapter-5.2 controller: target X*(t_f), Q = q·I₆ with the thesis' q = 0 by default
     (hard terminal constraint, minimum effort), R = r·I₃ from the scenario."""

@@ -1,23 +1,61 @@
-"""State-dependent-coefficient (SDC) factorisations Ẋ = A(X)X + BU of model 2 (thesis ch. 5.3).
+"""State-dependent-coefficient (SDC) factorisations Ẋ = A(X)X + BU (thesis ch. 5.3).
 
-Method I (eq. SDC_SFF, erratum 3) is exact for an eccentric Keplerian chief: A(X)X equals
-`kepler(t, X, 0)` to round-off. Method II (eq. METHOD2_SDC2, erratum 4) is the circular-chief
-form with ω = sqrt(μ/a³) and r_c = a; it is exact only on circular chiefs and is kept as the
-thesis' weaker baseline.
+The forms, by the name `sdc=` takes (`SDC_FORMS`):
+
+- `"1"`, Method I (eq. SDC_SFF, erratum 3): exact for an eccentric Keplerian chief, A(X)X equals
+  `kepler(t, X, 0)` to round-off.
+- `"1-j2"`: Method I plus an SDC factorisation of the differential J2 acceleration (thesis
+  section "SDC formulation for J2 perturbation model", eq. J2_MODEL_SDC), so A(X)X equals the
+  J2 model `j2(t, X, 0)` to round-off. The thesis' own construction expands J2_MODEL3 in
+  binomial and Taylor series of (δi, δθ) obtained through the Σ(t)⁻¹ map of its reference
+  [JHOW], which it does not print, and truncates the series; it is not reproducible from the
+  thesis and not exact. Here the same product form a_J2(ρ) = G(ρ)ρ is built exactly from the
+  mean-value theorem: G = C [∫₀¹ ∇a_J2(r_c + sCᵀρ) ds] Cᵀ, the gradient of the ECI J2
+  acceleration averaged along the chief-to-deputy segment, by Gauss–Legendre quadrature
+  (`J2_QUADRATURE_POINTS` = 8 nodes: the integrand is analytic in s, and at |ρ| ≤ 1000 km
+  about a 10 000 km chief A(X)X matches the J2 model's field to ~1e-15 relative; measured
+  in tests/test_controllers.py).
+- `"2"`, Method II with a circular chief (eq. METHOD2_SDC2, erratum 4): ω = sqrt(μ/a³) and
+  r_c = a, time-invariant; exact only on circular chiefs.
+- `"2-thesis"`, Method II as printed: the same matrix with the chief's time-varying ν̇(t) and
+  r_c(t) of the Keplerian chief. It omits the ν̈ terms and the eccentric-orbit parts of the
+  gravity field, so it is exact on no eccentric chief either; the difference from `"2"` shows
+  only on eccentric chiefs.
+
+The integers 1 and 2 are accepted for `"1"` and `"2"`.
 """
 
+import jax
 import jax.numpy as jnp
+import numpy as np
 
 from sff_jax._common.custom_types import Array, Float, HillState, ScalarLike
-from sff_jax._dynamics.gravity import cube_ratio_minus_one
-from sff_jax._dynamics.hill_models import keplerian_chief
+from sff_jax._dynamics.gravity import cube_ratio_minus_one, j2_acceleration
+from sff_jax._dynamics.hill_models import keplerian_chief, keplerian_chief_frame
 from sff_jax._scenario.params import DynamicsParams
 
 HILL_B = jnp.array([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 0.0],
                     [0.0, 1.0, 0.0], [0.0, 0.0, 0.0], [0.0, 0.0, 1.0]])
 """Control input matrix B of every Hill-frame model (thesis order); BᵀB = I₃."""
 
-SDC_METHODS = (1, 2)
+SDC_FORMS = ("1", "1-j2", "2", "2-thesis")
+"""The SDC factorisations `sdc_matrix` knows (see the module docstring)."""
+
+J2_QUADRATURE_POINTS = 8
+"""Gauss–Legendre nodes of the J2 mean-value gradient (form "1-j2")."""
+
+_GL_NODES, _GL_WEIGHTS = np.polynomial.legendre.leggauss(J2_QUADRATURE_POINTS)
+
+
+def sdc_form(value: int | str) -> str:
+    """The canonical name of an SDC form: one of `SDC_FORMS`, or the integers 1 and 2.
+
+    Raises ValueError naming the choices for anything else."""
+    name = str(value).strip() if isinstance(value, int | str) and not isinstance(value, bool) \
+        else None
+    if name not in SDC_FORMS:
+        raise ValueError(f"sdc = {value!r}: choose one of {', '.join(SDC_FORMS)}")
+    return name
 
 _X_GUARD_KM = 1e-6
 """Method II divides by x (σ_x = (r_c/x + 1)σ_y); |x| is kept ≥ 1 mm there (erratum 4)."""
@@ -63,8 +101,18 @@ def sdc_method2(t: ScalarLike, X: HillState, params: DynamicsParams) -> Float[Ar
     ω = sqrt(μ/a³); σ_z = r_c³/γ, σ_y = 1 − σ_z, σ_x = (r_c/x + 1)σ_y with |x| ≥ 1 mm.
     `t` is unused (the circular form is time-invariant)."""
     del t
-    r_c = params.a
-    w = params.mean_motion
+    return _method2_matrix(params.a, params.mean_motion, X)
+
+
+def sdc_method2_thesis(t: ScalarLike, X: HillState,
+                       params: DynamicsParams) -> Float[Array, "6 6"]:
+    """A(X) of SDC Method II as the thesis prints it (eq. METHOD2_SDC2): the matrix of
+    `sdc_method2` with ω → ν̇(t) and r_c → r_c(t) of the Keplerian chief at time t (s)."""
+    r_c, nu_dot, _, _, _ = keplerian_chief(t, params)
+    return _method2_matrix(r_c, nu_dot, X)
+
+
+def _method2_matrix(r_c, w, X: HillState) -> Float[Array, "6 6"]:
     x1, x3, x5 = X[0], X[2], X[4]
     q = (2.0 * r_c * x1 + x1**2 + x3**2 + x5**2) / r_c**2  # |r_d|²/r_c² − 1
     sigma_z = (1.0 + q) ** -1.5
@@ -85,11 +133,34 @@ def sdc_method2(t: ScalarLike, X: HillState, params: DynamicsParams) -> Float[Ar
     ])
 
 
-def sdc_matrix(method: int, t: ScalarLike, X: HillState,
+def j2_sdc_block(t: ScalarLike, X: HillState, params: DynamicsParams) -> Float[Array, "3 3"]:
+    """G(ρ) (1/s²) with G(ρ)ρ = the differential J2 acceleration of model 3 (km/s², Hill frame)
+    at Hill position ρ = (x, y, z) and time t (s): the mean-value factorisation of the form
+    "1-j2" (see the module docstring), C [Σ_k w_k ∇a_J2(r_c + s_k Cᵀρ)] Cᵀ with the
+    Gauss–Legendre nodes s_k on [0, 1]."""
+    r_chief, rot = keplerian_chief_frame(keplerian_chief(t, params), params)
+    rho_eci = rot.T @ jnp.stack([X[0], X[2], X[4]])
+    grad = jax.jacfwd(lambda r: j2_acceleration(r, params.mu, params.j2, params.r_e))
+    s = 0.5 * (jnp.asarray(_GL_NODES) + 1.0)
+    w = 0.5 * jnp.asarray(_GL_WEIGHTS)
+    mean_grad = jnp.einsum("k,kij->ij", w, jax.vmap(lambda sk: grad(r_chief + sk * rho_eci))(s))
+    return rot @ mean_grad @ rot.T
+
+
+def sdc_method1_j2(t: ScalarLike, X: HillState, params: DynamicsParams) -> Float[Array, "6 6"]:
+    """A(X) of the form "1-j2": Method I plus the J2 block `j2_sdc_block` in the acceleration
+    rows (x, y, z) and position columns; A(X)X = `j2(t, X, 0)` to round-off."""
+    G = j2_sdc_block(t, X, params)
+    rows, cols = jnp.array([1, 3, 5]), jnp.array([0, 2, 4])
+    return sdc_method1(t, X, params).at[rows[:, None], cols[None, :]].add(G)
+
+
+_FORMS = {"1": sdc_method1, "1-j2": sdc_method1_j2, "2": sdc_method2,
+          "2-thesis": sdc_method2_thesis}
+
+
+def sdc_matrix(form: int | str, t: ScalarLike, X: HillState,
                params: DynamicsParams) -> Float[Array, "6 6"]:
-    """A(X) of SDC `method` (1 or 2)."""
-    if method == 1:
-        return sdc_method1(t, X, params)
-    if method == 2:
-        return sdc_method2(t, X, params)
-    raise ValueError(f"unknown SDC method {method!r}: choose 1 or 2")
+    """A(X) (6×6) of the SDC form `form` (one of `SDC_FORMS`; 1 and 2 for "1" and "2") at
+    time t (s) and Hill state X (km, km/s)."""
+    return _FORMS[sdc_form(form)](t, X, params)

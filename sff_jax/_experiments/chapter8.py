@@ -14,7 +14,7 @@ CASES = {
     "lqr": "LQR (nominal model), actual plant",
     "lqr_nn": "LQR + NN, actual plant",
     "lqr_nn_thesis": "LQR + NN with the thesis' printed costate posing, actual plant",
-    "sdre_known": "SDRE knowing the real chief (SDC Method I, no J2), actual plant",
+    "sdre_known": "SDRE knowing the real chief and J2 (SDC form 1-j2), actual plant",
     "lqr_exact_model": "LQR on its own nominal HCW model (no model error)",
 }
 """The comparison's cases and what each is."""
@@ -33,6 +33,6 @@ def chapter8_comparison(scenario: Scenario,
         "lqr": solve_lqr(p),
         "lqr_nn": solve_lqr_nn(p, settings=settings),
         "lqr_nn_thesis": solve_lqr_nn(p, settings=thesis),
-        "sdre_known": solve_sdre(p, design="plant"),
+        "sdre_known": solve_sdre(p, design="plant", sdc="1-j2"),
         "lqr_exact_model": solve_lqr(nominal, model="hcw"),
     }

@@ -13,6 +13,7 @@ subclass a user writes, with parameters of its own as array fields; the batch-la
 serve the built-in models and a user model takes the generic, vmapped path.
 """
 
+import math
 from typing import ClassVar
 
 import equinox as eqx
@@ -23,6 +24,7 @@ from sff_jax._autodiff.implicit import AbstractAdjoint, ImplicitAdjoint, differe
 from sff_jax._common.status import Status
 from sff_jax._control.closed_loop import solve_fsdre, solve_lqr, solve_sdre
 from sff_jax._control.lqr_nn.controller import LQRNNSettings, solve_lqr_nn
+from sff_jax._control.sdc import sdc_form
 from sff_jax._control.sdre import DESIGNS
 from sff_jax._dynamics.discrete import SCHEMES, DiscreteMap
 from sff_jax._dynamics.model import Model, default_plant, get_model, is_builtin
@@ -41,7 +43,6 @@ from sff_jax._static_programming.gmpsp import (
 from sff_jax._static_programming.iteration import IterationOptions
 from sff_jax._static_programming.mpsp import GUESSES, mpsp_run, mpsp_sensitivities
 
-SDC_CHOICES = (1, 2)
 DEFAULT_ADJOINT = ImplicitAdjoint()
 
 
@@ -219,34 +220,44 @@ class LQR(AbstractSolver):
 
 
 class SDRE(AbstractSolver):
-    """Infinite-time SDRE tracking (thesis ch. 5.1), the CARE re-solved every step. `sdc`: the
-    SDC factorisation (1 or 2, thesis Methods I and II); `design`: "nominal" (the design chief)
-    or "plant" (the real plant's chief)."""
+    """Infinite-time SDRE tracking (thesis ch. 5.1), the CARE re-solved every step.
 
-    sdc: int = eqx.field(static=True, default=1)
+    `sdc`: the SDC factorisation, one of `SDC_FORMS` ("1", "1-j2", "2", "2-thesis"; thesis
+    Method I, Method I with the J2 SDC model, Method II on a circular chief, Method II as
+    printed; 1 and 2 are accepted); `design`: "nominal" (the design chief) or "plant" (the real
+    plant's chief); `integral`: integral action on the position error (thesis eq. 27), with
+    weight `integral_weight` (default q·√(q/r), see `sdre_tracker`); `feedforward=False`: no
+    cancellation of the SDC model's known term (thesis eq. 26 as printed)."""
+
+    sdc: str = eqx.field(static=True, default="1", converter=sdc_form)
     design: str = eqx.field(static=True, default="nominal")
+    integral: bool = eqx.field(static=True, default=False)
+    integral_weight: float | None = eqx.field(static=True, default=None)
+    feedforward: bool = eqx.field(static=True, default=True)
     method: ClassVar[str] = "sdre"
 
     def __check_init__(self):
-        if self.sdc not in SDC_CHOICES:
-            raise ValueError(f"sdc = {self.sdc!r}: choose 1 or 2")
         if self.design not in DESIGNS:
             raise ValueError(f"design {self.design!r}: choose one of {', '.join(DESIGNS)}")
+        for name in ("integral", "feedforward"):
+            if not isinstance(getattr(self, name), bool):
+                raise ValueError(f"{name} = {getattr(self, name)!r}: must be True or False")
+        w = self.integral_weight
+        if w is not None and not (isinstance(w, int | float) and math.isfinite(w) and w > 0):
+            raise ValueError(f"integral_weight = {w!r}: must be a finite number > 0")
 
     def solve(self, params, model, *, guess, adjoint, verify):
-        return solve_sdre(params, model=model, sdc=self.sdc, design=self.design)
+        return solve_sdre(params, model=model, sdc=self.sdc, design=self.design,
+                          integral=self.integral, integral_weight=self.integral_weight,
+                          feedforward=self.feedforward)
 
 
 class FiniteSDRE(AbstractSolver):
     """Finite-time SDRE with the hard terminal constraint (thesis ch. 5.2), Q = 0; `sdc` as
     for `SDRE`."""
 
-    sdc: int = eqx.field(static=True, default=1)
+    sdc: str = eqx.field(static=True, default="1", converter=sdc_form)
     method: ClassVar[str] = "fsdre"
-
-    def __check_init__(self):
-        if self.sdc not in SDC_CHOICES:
-            raise ValueError(f"sdc = {self.sdc!r}: choose 1 or 2")
 
     def solve(self, params, model, *, guess, adjoint, verify):
         return solve_fsdre(params, model=model, sdc=self.sdc)

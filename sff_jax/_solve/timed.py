@@ -43,7 +43,7 @@ class MethodSpec:
 
 METHODS: dict[str, MethodSpec] = {m.name: m for m in (
     MethodSpec("lqr", LQR, ("model",), "infinite-time LQR tracking on HCW (ch. 4)"),
-    MethodSpec("sdre", SDRE, ("model", "sdc", "design"),
+    MethodSpec("sdre", SDRE, ("model", "sdc", "design", "integral"),
                "infinite-time SDRE tracking, CARE every step (ch. 5.1)"),
     MethodSpec("fsdre", FiniteSDRE, ("model", "sdc"),
                "finite-time SDRE, hard terminal constraint (ch. 5.2)"),

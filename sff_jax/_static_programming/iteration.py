@@ -76,6 +76,16 @@ class IterationResult(eqx.Module):
     history: dict
 
 
+HISTORY_COMPONENTS = ("dY_x_km", "dY_xdot_km_s", "dY_y_km", "dY_ydot_km_s", "dY_z_km",
+                      "dY_zdot_km_s")
+"""History keys of the terminal error's six components Y(U) − X*(t_f) on the solver's model
+(Hill order), per iteration: the thesis' iteration-wise table (label table:1)."""
+HISTORY_KEYS = ("dY_pos_km", "dY_vel_km_s", "rho_error_pct", "effort", *HISTORY_COMPONENTS)
+"""Every key of an iterative solve's `history` (arrays (max_iter + 1, *batch); iteration 0 is
+the guess, NaN after the last update): |dY| of position (km) and velocity (km/s), %ρ_e, the
+effort (km²/s³) and the six components of dY."""
+
+
 def iterate(U0: Float[Array, "N m ..."], evaluate: Callable, update: Callable,
             target: Float[Array, "p ..."], dt: Array, options: IterationOptions,
             unrolled: bool = False) -> IterationResult:
@@ -114,11 +124,11 @@ def iterate(U0: Float[Array, "N m ..."], evaluate: Callable, update: Callable,
     def record(hist, i, dY, Y, U):
         new = {"dY_pos_km": norm(dY[0::2]), "dY_vel_km_s": norm(dY[1::2]),
                "rho_error_pct": rho_pct(Y), "effort": jnp.sum(U**2, axis=(0, 1)) * dt}
+        new |= {key: dY[j] for j, key in enumerate(HISTORY_COMPONENTS)}
         return {k: jnp.where(slots == i, new[k], hist[k]) for k in hist}
 
     states0, Y0 = evaluate(U0)
-    hist0 = record({k: nan for k in ("dY_pos_km", "dY_vel_km_s", "rho_error_pct", "effort")},
-                   0, Y0 - target, Y0, U0)
+    hist0 = record({k: nan for k in HISTORY_KEYS}, 0, Y0 - target, Y0, U0)
 
     def converged(dY, Y, du):
         return ((norm(dY[0::2]) <= options.pos_tol_km)
