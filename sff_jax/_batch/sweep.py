@@ -53,7 +53,7 @@ from sff_jax._runtime.resources import HOST_BYTES_PER_ROW, check_fits, solve_byt
 from sff_jax._scenario.scenario import PlantOverride, Scenario, ScenarioError
 from sff_jax._solve.solution import Solution
 from sff_jax._solve.solvers import solve
-from sff_jax._solve.timed import METHODS, default_model
+from sff_jax._solve.timed import METHODS, default_model, method_solver
 from sff_jax._static_programming.iteration import IterationOptions
 
 
@@ -259,21 +259,16 @@ def batch_solver(method: str, base: Scenario, *, model: str | None = None,
     if method not in METHODS or not METHODS[method].jitted:
         jax_methods = [m for m, s in METHODS.items() if s.jitted]
         raise SweepError(f"--method {method}: a sweep runs one of {', '.join(jax_methods)}")
-    spec = METHODS[method]
-    options = {"model": model or default_model(method, base)}
-    for key, value in (("scheme", scheme), ("guess", guess), ("sdc", sdc), ("design", design),
-                       ("posing", posing)):
-        if value is not None:
-            if key not in spec.options:
-                raise SweepError(f"--{key} does not apply to {method}")
-            options[key] = value
+    given = {k: v for k, v in (("scheme", scheme), ("guess", guess), ("sdc", sdc),
+                               ("design", design), ("posing", posing)) if v is not None}
+    try:
+        solver, _, guess = method_solver(method, max_iter=max_iter, **given)
+    except ValueError as err:
+        raise SweepError(str(err)) from None
+    model = model or default_model(method, base)
+    options = {"model": model, **given}
     if max_iter is not None:
-        if "options" not in spec.options:
-            raise SweepError(f"--max-iter does not apply to {method}")
         options["options"] = IterationOptions(max_iter=int(max_iter))
-    fields = {k: v for k, v in options.items() if k not in ("model", "guess", "options")}
-    solver = spec.make(max_iter=max_iter, **fields)
-    model, guess = options["model"], options.get("guess") or "lqr"
     return jax.jit(_over_devices(jax.vmap(
         lambda p: solve(p, solver, model=model, guess=guess)))), options
 

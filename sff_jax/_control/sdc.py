@@ -73,10 +73,12 @@ def psi(xi: ScalarLike) -> Array:
     return (s * s + s + 1.0) / (1.5 * root * (1.0 + root))
 
 
-def sdc_method1(t: ScalarLike, X: HillState, params: DynamicsParams) -> Float[Array, "6 6"]:
+def sdc_method1(t: ScalarLike, X: HillState, params: DynamicsParams,
+                chief=None) -> Float[Array, "6 6"]:
     """A(X) of SDC Method I (thesis eq. SDC_SFF with erratum 3: Ẋ = A(X)X + BU, entry (6,6)
-    = 0, r_c⁴ in the x₃, x₅ coefficients of row 2)."""
-    r_c, nu_dot, nu_ddot, _, _ = keplerian_chief(t, params)
+    = 0, r_c⁴ in the x₃, x₅ coefficients of row 2). `chief`: `keplerian_chief(t, params)` if
+    the caller has it already."""
+    r_c, nu_dot, nu_ddot, _, _ = keplerian_chief(t, params) if chief is None else chief
     mu = params.mu
     x1, x3, x5 = X[0], X[2], X[4]
     xi = -2.0 * x1 / r_c - (x1**2 + x3**2 + x5**2) / r_c**2
@@ -133,12 +135,14 @@ def _method2_matrix(r_c, w, X: HillState) -> Float[Array, "6 6"]:
     ])
 
 
-def j2_sdc_block(t: ScalarLike, X: HillState, params: DynamicsParams) -> Float[Array, "3 3"]:
+def j2_sdc_block(t: ScalarLike, X: HillState, params: DynamicsParams,
+                 chief=None) -> Float[Array, "3 3"]:
     """G(ρ) (1/s²) with G(ρ)ρ = the differential J2 acceleration of model 3 (km/s², Hill frame)
     at Hill position ρ = (x, y, z) and time t (s): the mean-value factorisation of the form
     "1-j2" (see the module docstring), C [Σ_k w_k ∇a_J2(r_c + s_k Cᵀρ)] Cᵀ with the
-    Gauss–Legendre nodes s_k on [0, 1]."""
-    r_chief, rot = keplerian_chief_frame(keplerian_chief(t, params), params)
+    Gauss–Legendre nodes s_k on [0, 1]. `chief` as for `sdc_method1`."""
+    chief = keplerian_chief(t, params) if chief is None else chief
+    r_chief, rot = keplerian_chief_frame(chief, params)
     rho_eci = rot.T @ jnp.stack([X[0], X[2], X[4]])
     grad = jax.jacfwd(lambda r: j2_acceleration(r, params.mu, params.j2, params.r_e))
     s = 0.5 * (jnp.asarray(_GL_NODES) + 1.0)
@@ -150,9 +154,10 @@ def j2_sdc_block(t: ScalarLike, X: HillState, params: DynamicsParams) -> Float[A
 def sdc_method1_j2(t: ScalarLike, X: HillState, params: DynamicsParams) -> Float[Array, "6 6"]:
     """A(X) of the form "1-j2": Method I plus the J2 block `j2_sdc_block` in the acceleration
     rows (x, y, z) and position columns; A(X)X = `j2(t, X, 0)` to round-off."""
-    G = j2_sdc_block(t, X, params)
+    chief = keplerian_chief(t, params)  # one Kepler solve for both parts
+    G = j2_sdc_block(t, X, params, chief)
     rows, cols = jnp.array([1, 3, 5]), jnp.array([0, 2, 4])
-    return sdc_method1(t, X, params).at[rows[:, None], cols[None, :]].add(G)
+    return sdc_method1(t, X, params, chief).at[rows[:, None], cols[None, :]].add(G)
 
 
 _FORMS = {"1": sdc_method1, "1-j2": sdc_method1_j2, "2": sdc_method2,
