@@ -1,5 +1,8 @@
 """LQR, SDC factorisations, infinite- and finite-time SDRE: exact solutions, identities, the
-thesis' qualitative claims on our own numbers, and batches equal single solves."""
+thesis' qualitative claims on our own numbers, and batches equal single solves. The claims
+notebooks/02_lqr_sdre.ipynb shows (SDC Method I ≥ 10× closer than Method II on the eccentric
+chief, integral action against a constant disturbance) are asserted in its cells, which
+tests/test_notebooks.py runs."""
 
 import jax
 import jax.numpy as jnp
@@ -191,15 +194,6 @@ def test_psi_is_smooth_through_zero_and_matches_its_series():
 
 # --- SDRE ----------------------------------------------------------------------------------
 
-def test_sdre_method1_beats_method2_and_lqr_on_an_eccentric_chief():
-    """Thesis label STATE_ERROR_SDC (e = 0.15, ρ 5 → 25 km)."""
-    p = sj.get_scenario("thesis-sdre-inf").params()
-    one, two = sj.solve(p, sj.SDRE(sdc=1)), sj.solve(p, sj.SDRE(sdc=2))
-    assert _pos(one.terminal_error) * 10 < _pos(two.terminal_error)
-    assert float(one.info["care_max_residual"]) <= 1e-10
-    assert int(one.status) == sj.Status.CONVERGED
-
-
 @pytest.mark.parametrize("name", ["thesis-mpsp-j2", "thesis-gmpsp-j2"])
 def test_sdre_with_the_j2_sdc_model_converges_on_the_j2_presets(name):
     """The SDRE whose SDC model includes J2 (form "1-j2"): every CARE solved (residual
@@ -225,38 +219,6 @@ def test_sdre_settling_time_grows_with_r_in_one_vmapped_call():
     assert np.all(np.diff(np.asarray(sols.delta_v)) < 0)  # and the effort falls
     single = sj.solve(base.replace(r_weight=1e10).params(), sj.SDRE(), model="kepler")
     assert float(single.info["settling_time_s"]) == settle[2]
-
-
-class _BiasedKepler(sj.Model):
-    """Model 2 plus a constant Hill-frame acceleration (km/s²) no controller here models."""
-
-    bias: jax.Array
-
-    def chief(self, t, params):
-        return sj.MODELS["kepler"].chief(t, params)
-
-    def field(self, chief, x, U, params):
-        return sj.MODELS["kepler"].field(chief, x, U + self.bias, params)
-
-
-def test_integral_sdre_removes_the_error_of_a_constant_disturbance():
-    """Thesis eq. 27: integral action on the position error. Against a constant along-track
-    disturbance of 2e-8 km/s² the SDRE (Method I, with its feed-forward; thesis-sdre-inf over
-    6000 s sampled every 5 s) settles ~0.8 m off the tracked orbit; with integral action the
-    offset goes (the error falls ~16×, below the 0.25 m the same SDRE keeps with no
-    disturbance at this sampling)."""
-    p = sj.get_scenario("thesis-sdre-inf").replace(tf_s=6000.0, dt_s=5.0).params()
-    plant = _BiasedKepler(bias=jnp.array([0.0, 2e-8, 0.0]))
-    x_d = np.asarray(jax.vmap(sj.tracking_target(p).state)(p.times))
-    tail = {}
-    for integral in (False, True):
-        sol = sj.solve(p, sj.SDRE(integral=integral), model=plant, verify=False)
-        assert int(sol.status) == sj.Status.CONVERGED
-        err = np.linalg.norm((np.asarray(sol.states) - x_d)[:, 0::2], axis=1)
-        tail[integral] = err[-400:].mean()  # the last third of the run
-    assert tail[False] > 5e-4
-    assert tail[True] < tail[False] / 10
-    assert tail[True] < 1e-4
 
 
 def test_integral_of_the_whole_state_is_not_stabilisable():

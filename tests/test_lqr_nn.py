@@ -1,5 +1,8 @@
 """LQR + NN (thesis chapter 8): identifier against closed-form disturbances, the closed-form NN1
-update, the Lyapunov condition on a test trajectory, the chapter-8 acceptance, batching."""
+update, the Lyapunov condition on a test trajectory, batching. The chapter-8 comparison itself
+(LQR + NN >= 100x closer than the LQR on lqrnn-physical, the model-error part cut >= 100x on
+thesis-lqrnn, within 10x of the SDRE that knows the chief) is asserted where it is shown, in
+notebooks/06_lqr_nn.ipynb, which tests/test_notebooks.py runs."""
 
 import json
 
@@ -23,11 +26,6 @@ from sff_jax._control.lqr_nn.costate import closed_form_update
 from sff_jax._control.lqr_nn.lyapunov import lyapunov_check
 from sff_jax._scenario.relative_orbit import target_state
 from sff_jax._scenario.scenario import PlantOverride
-from sff_jax.experiments import chapter8_comparison
-
-
-def _position(err):
-    return float(np.linalg.norm(np.asarray(err)[0::2]))
 
 
 def test_closed_form_update_is_the_regularised_least_squares_minimiser():
@@ -81,44 +79,6 @@ def test_lyapunov_condition_holds_on_a_test_trajectory():
     assert (region.mean(axis=0) > 0.99).all() and not region.all()  # a region with a border
     for i in range(3):
         assert V_dot[region[:, i], i].max() <= 2e-3 * scale[i]
-
-
-@pytest.fixture(scope="module")
-def chapter8():
-    """Terminal errors of the chapter-8 comparison on both presets (truth plant)."""
-    out = {}
-    for name in ("thesis-lqrnn", "lqrnn-physical"):
-        r = chapter8_comparison(sj.get_scenario(name))
-        out[name] = {
-            "lqr": r["lqr"].terminal_error, "lqr_nn": r["lqr_nn"].terminal_error,
-            "lqr_nominal": r["lqr_exact_model"].predicted_terminal_error,
-            "sdre_known": r["sdre_known"].terminal_error,
-            "identified": float(r["lqr_nn"].info["identified_disturbance_error_after_warmup"]),
-        }
-    return out
-
-
-@pytest.mark.slow
-def test_lqr_nn_on_lqrnn_physical_beats_lqr_by_two_orders(chapter8):
-    r = chapter8["lqrnn-physical"]
-    lqr, nn, sdre = _position(r["lqr"]), _position(r["lqr_nn"]), _position(r["sdre_known"])
-    assert nn <= lqr / 100
-    assert nn <= 10 * sdre
-    assert r["identified"] < 1e-2
-
-
-@pytest.mark.slow
-def test_lqr_nn_on_thesis_lqrnn_removes_the_model_error(chapter8):
-    """On the thesis' own scenario LQR's error (65 m) is not all model error: the nominal LQR
-    on its own, exact model ends 2.6 m off at t_f (its closed loop has not settled). The
-    part due to the model — the difference from that nominal run — is cut ≥ 100×."""
-    r = chapter8["thesis-lqrnn"]
-    nominal = np.asarray(r["lqr_nominal"])
-    lqr_model_error = _position(np.asarray(r["lqr"]) - nominal)
-    nn_model_error = _position(np.asarray(r["lqr_nn"]) - nominal)
-    assert nn_model_error <= lqr_model_error / 100
-    assert _position(r["lqr_nn"]) <= 10 * _position(r["sdre_known"])
-    assert r["identified"] < 1e-2
 
 
 @pytest.mark.slow

@@ -23,12 +23,20 @@ sweeps, the chapter-8 closed loops) rather than compiling it: their kernels get 
 flags, without the suite's optimisation level 0 (tests/conftest.py), which would slow them
 2–5× here."""
 
+KERNEL_ENV = {"04_sweeps": {"SFF_JAX_STUDY_SAMPLES": "16"},
+              "06_lqr_nn": {"SFF_JAX_LQRNN_SAMPLES": "2"}}
+"""The size knobs the notebooks document, turned down for the suite: its run checks that every
+cell executes and that the claims the cells assert hold; the Monte-Carlo populations a reader
+runs by default (64 scenarios in 04, 6 draws in 06) cost minutes here and check nothing more."""
+
 
 @pytest.mark.notebook
 @pytest.mark.skipif(os.environ.get("SFF_JAX_SKIP_NOTEBOOKS") == "1",
                     reason="SFF_JAX_SKIP_NOTEBOOKS=1")
 @pytest.mark.parametrize("path", NOTEBOOKS, ids=[p.stem for p in NOTEBOOKS])
-def test_notebook_executes(path):
+def test_notebook_executes(path, monkeypatch):
+    for name, value in KERNEL_ENV.get(path.stem, {}).items():
+        monkeypatch.setenv(name, value)  # the kernel inherits the environment
     nb = nbformat.read(path, as_version=4)
     client = NotebookClient(nb, timeout=900, kernel_name="python3",
                             resources={"metadata": {"path": str(path.parent)}})

@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 
 import sff_jax as sj
+from sff_jax._batch.bench import headline_ratios, scaling_exponents
 from sff_jax._batch.sweep import SweepError, read_sweep, run_sweep, sweep_table, table_scenarios
 from sff_jax._cli.main import main
 
@@ -136,12 +137,12 @@ def test_forced_four_device_cpu_run_equals_one_device(tmp_path):
 
 @pytest.mark.slow
 def test_bench_json_has_the_documented_fields(capsys):
-    assert main(["bench", "--methods", "mpsp,gmpsp", "--batch", "1", "--N", "200,400",
+    assert main(["bench", "--methods", "mpsp,gmpsp", "--batch", "1", "--N", "200",
                  "--repeats", "3", "--json"]) == 0
     report = json.loads(capsys.readouterr().out)
     for key in ("device", "dtype", "versions", "cores", "xla_flags", "results"):
         assert key in report
-    assert report["dtype"] == "float64" and len(report["results"]) == 4
+    assert report["dtype"] == "float64" and len(report["results"]) == 2
     for row in report["results"]:
         for key in ("method", "batch", "N", "compile_s", "iteration_s_median", "solve_s_median",
                     "iterations", "effort", "terminal_position_error_max"):
@@ -152,9 +153,34 @@ def test_bench_json_has_the_documented_fields(capsys):
             # machine it can be lost in the noise, and is then reported as null, not <= 0.
             assert row["iteration_s_median"] is None or row["iteration_s_median"] > 0
             assert row["terminal_position_error_max"] <= 1e-9
-    assert {(h["batch"], h["N"]) for h in report["gmpsp_over_mpsp"]} == {(1, 200), (1, 400)}
-    assert any(s["method"] == "mpsp" for s in report["scaling"])
+    # The headline ratio exists where both slopes do (noise can void a slope at N = 200; the
+    # ratio itself is checked on known rows below).
+    both = {(r["batch"], r["N"]) for r in report["results"] if r["method"] == "mpsp"
+            and r["iteration_s_median"]} & {(r["batch"], r["N"]) for r in report["results"]
+                                            if r["method"] == "gmpsp" and r["iteration_s_median"]}
+    assert {(h["batch"], h["N"]) for h in report["gmpsp_over_mpsp"]} == both
+    assert report["scaling"] == []  # one N: no exponent to fit
     assert main(["bench", "--batch", "0"]) == 2
+
+
+def test_bench_scaling_exponent_and_headline_ratio_of_known_rows():
+    """The N-scaling fit and the G-MPSP/MPSP ratio on rows whose answer is known: time ∝ N^1.5
+    and ∝ N^1; G-MPSP twice MPSP-RK4 per iteration; a method with no slope gets no ratio."""
+    rows = [{"method": "mpsp", "batch": 1, "N": n, "iteration_s_median": 1e-6 * n ** 1.5,
+             "solve_s_median": 1e-5 * n} for n in (100, 400, 1600)]
+    rows += [{"method": "gmpsp", "batch": 1, "N": n, "iteration_s_median": 2e-6 * n ** 1.5,
+              "solve_s_median": 3e-5 * n} for n in (100, 400)]
+    rows.append({"method": "gmpsp", "batch": 8, "N": 100, "iteration_s_median": None,
+                 "solve_s_median": 1.0})
+    fits = {(f["method"], f["quantity"]): f for f in scaling_exponents(rows)}
+    assert fits[("mpsp", "iteration_s_median")]["exponent"] == pytest.approx(1.5, rel=1e-12)
+    assert fits[("mpsp", "solve_s_median")]["exponent"] == pytest.approx(1.0, rel=1e-12)
+    assert fits[("mpsp", "solve_s_median")]["N"] == [100, 400, 1600]
+    assert fits[("gmpsp", "iteration_s_median")]["exponent"] == pytest.approx(1.5, rel=1e-12)
+    assert not any(f["batch"] == 8 for f in fits.values())  # one N only
+    ratios = headline_ratios(rows)
+    assert [(h["batch"], h["N"]) for h in ratios] == [(1, 100), (1, 400)]
+    assert all(h["gmpsp_over_mpsp_rk4"] == pytest.approx(2.0, rel=1e-12) for h in ratios)
 
 
 def test_axes_are_scenario_keys_and_the_short_flags_are_aliases():
