@@ -71,6 +71,7 @@ from sff_jax._runtime.compile_cache import enable_compilation_cache as enable_co
 from sff_jax._runtime.environment import environment as environment
 from sff_jax._scenario.keys import SCENARIO_KEYS as SCENARIO_KEYS
 from sff_jax._scenario.keys import params_with as params_with
+from sff_jax._scenario.params import ControlLimits as ControlLimits
 from sff_jax._scenario.params import DynamicsParams as DynamicsParams
 from sff_jax._scenario.params import RelativeOrbitParams as RelativeOrbitParams
 from sff_jax._scenario.params import ScenarioParams as ScenarioParams
@@ -80,6 +81,7 @@ from sff_jax._scenario.relative_orbit import initial_state as initial_state
 from sff_jax._scenario.relative_orbit import relative_orbit_state as relative_orbit_state
 from sff_jax._scenario.relative_orbit import target_state as target_state
 from sff_jax._scenario.scenario import ChiefElements as ChiefElements
+from sff_jax._scenario.scenario import Limits as Limits
 from sff_jax._scenario.scenario import PlantOverride as PlantOverride
 from sff_jax._scenario.scenario import RelativeOrbit as RelativeOrbit
 from sff_jax._scenario.scenario import Scenario as Scenario
@@ -109,9 +111,9 @@ __all__ = [
     "DiscreteMap", "simulate", "simulate_feedback", "simulate_controller", "propagate",
     "Trajectory", "truth_initial_state", "truth_to_hill",
     # scenarios
-    "Scenario", "ChiefElements", "RelativeOrbit", "PlantOverride", "ScenarioError",
-    "ScenarioParams", "DynamicsParams", "RelativeOrbitParams", "PRESETS", "get_scenario",
-    "load_scenario", "scenario_from_mapping", "scenario_to_toml", "SCENARIO_KEYS",
+    "Scenario", "ChiefElements", "RelativeOrbit", "PlantOverride", "Limits", "ScenarioError",
+    "ScenarioParams", "DynamicsParams", "RelativeOrbitParams", "ControlLimits", "PRESETS",
+    "get_scenario", "load_scenario", "scenario_from_mapping", "scenario_to_toml", "SCENARIO_KEYS",
     "params_with", "initial_state", "target_state", "relative_orbit_state",
     # orbits, gravity, constants
     "elements_to_rv", "rv_to_elements", "solve_kepler", "true_anomaly_at",

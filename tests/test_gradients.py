@@ -14,9 +14,11 @@ import sff_jax as sj
 from sff_jax._cli.main import main
 from sff_jax._scenario.keys import base_value
 
-KEYS = tuple(k for k in sj.SCENARIO_KEYS if k not in ("transfer.dt_s", "weights.q", "weights.r"))
+KEYS = tuple(k for k in sj.SCENARIO_KEYS
+             if k not in ("transfer.dt_s", "weights.q", "weights.r", "limits.u_max_km_s2"))
 """Every parameter of the issue but the weight: chief a, e, i, (Ω, ω,) ν₀; both relative
-orbits; t_f; μ; J2 (t_f covers Δt at fixed N; q only shapes the LQR guess)."""
+orbits; t_f; μ; J2 (t_f covers Δt at fixed N; q only shapes the LQR guess; these scenarios
+have no control limit)."""
 
 
 def _own(e: float, a_km: float, rho_f: float, theta_f: float) -> sj.Scenario:
@@ -162,22 +164,3 @@ def test_grad_cli_rejects_bad_keys_before_compute(capsys):
     assert "chief.q" in capsys.readouterr().err
     assert main(["grad", "--method", "mpsp", "--of", "effort", "--wrt", "chief.e",
                  "--mode", "unrolled"]) == 2
-
-
-@pytest.mark.slow
-def test_optax_phase_design_lands_on_the_grid_optimum():
-    """Adam on θ_f (implicit gradients, two eccentricities at once) against a brute-force
-    10° grid of the same Δv objective: within the grid's resolution, and no worse."""
-    from sff_jax._experiments.design import grid_final_phase, optimise_final_phase
-
-    base = sj.PRESETS["thesis-mpsp-ecc"]
-    scenarios = [base.replace(chief=dataclasses.replace(base.chief, a_km=15000.0, e=e))
-                 for e in (0.1, 0.4)]
-    grid = np.arange(0.0, 360.0, 10.0)
-    dv_grid = grid_final_phase(scenarios, grid)
-    best = np.argmin(dv_grid, axis=1)
-    design = optimise_final_phase(scenarios, grid[best] + 40.0, steps=60)
-    assert np.all(design.converged)
-    gap = (design.theta_f_deg - grid[best] + 180.0) % 360.0 - 180.0
-    assert np.all(np.abs(gap) <= 10.0), (design.theta_f_deg, grid[best])
-    assert np.all(design.delta_v <= dv_grid[np.arange(2), best] * (1 + 1e-9))

@@ -76,7 +76,7 @@ def test_iterate_with_a_trailing_batch_axis_stops_each_scenario_on_its_own():
     last = iterate(jnp.broadcast_to(U0[..., None], (4, 2, 4)),
                    lambda U: ((), jax.vmap(terminal, in_axes=(-1, 0), out_axes=-1)(U, c)),
                    lambda U, _, dY: jax.vmap(update, in_axes=(-1, -1, 0, 0),
-                                             out_axes=(-1, 0))(U, dY, c, r_k),
+                                             out_axes=(-1, 0, 0))(U, dY, c, r_k),
                    target[:, None], dt, options)
     assert len(set(np.asarray(plain.iterations[:3]).tolist())) == 3  # three different counts
     np.testing.assert_array_equal(plain.status, [sj.Status.CONVERGED] * 3 + [sj.Status.FAILED])

@@ -25,7 +25,10 @@ user-written `Model`'s drag coefficient). `sff_jax.solve` picks one by its `adjo
 G-MPSP's iteration uses adjoint sensitivities (≈ J to ~1e-11); its implicit derivative uses the
 exact J of its own forward map (one fixed Dopri8 step per control interval), so both methods are
 differentiated as the discrete problems they converge on. A non-converged solve has no optimum
-to differentiate: its gradient is NaN (and `throw=True` raises instead).
+to differentiate: its gradient is NaN (and `throw=True` raises instead). So is, for now, the
+implicit gradient of a solve whose control limit (`[limits]`) is active at the optimum; the
+unrolled adjoint refuses a scenario with limits (the bounded update's Newton loop is a
+`while_loop`, which reverse mode cannot differentiate).
 """
 
 import dataclasses
@@ -119,6 +122,16 @@ def _kkt_adjoint(solver, params, model, U, J, nu, U_bar, chiefs, tol, max_iter):
     return a.reshape(shape), b
 
 
+def _bound_active(params, U):
+    """Whether a control limit is active anywhere in U (N, 3): the KKT conditions above are
+    then not the ones that hold (the active set's are not implemented yet), so the implicit
+    gradient is NaN rather than wrong."""
+    if params.limits is None:
+        return jnp.asarray(False)
+    size = jnp.abs(U) if params.limits.norm == "box" else jnp.linalg.norm(U, axis=-1)
+    return jnp.any(size >= params.limits.u_max * (1 - 1e-9))
+
+
 def _run(solver, guess, model, params, controls0):
     run = solver.run(params, model, guess=guess, controls0=controls0)
     return run.controls, run.model_states, run.status, run.iterations, run.history
@@ -157,7 +170,7 @@ def _implicit_bwd(solver, guess, adjoint, residuals, cotangents):
         return r_k * jnp.vdot(a, U) + jnp.dot(nu, Ja) + jnp.dot(b, Y - target_state(p))
 
     model_bar, params_bar = jax.grad(weighted_conditions, argnums=(0, 1))(model, params)
-    scale = jnp.where(status == Status.CONVERGED, -1.0, jnp.nan)
+    scale = jnp.where((status == Status.CONVERGED) & ~_bound_active(params, U), -1.0, jnp.nan)
     model_bar = jax.tree.map(lambda k, s: scale * k + s, model_bar, model_bar_states)
     params_bar = jax.tree.map(lambda k, s: scale * k + s, params_bar, params_bar_states)
     return model_bar, params_bar, jax.tree.map(jnp.zeros_like, controls0)
@@ -171,6 +184,9 @@ def unrolled_run(solver, guess: str, adjoint: UnrolledAdjoint, model, params, co
     solver's iteration driver run as a fixed-length scan (module doc)."""
     if adjoint.iterations is not None:
         solver = dataclasses.replace(solver, max_iter=int(adjoint.iterations))
+    if params.limits is not None:
+        raise ValueError("UnrolledAdjoint: a scenario with [limits] is not supported (the "
+                         "bounded update is a while_loop); use the implicit adjoint")
     run = solver.run(params, model, guess=guess, controls0=controls0, unrolled=True)
     return run.controls, run.model_states, run.status, run.iterations, run.history
 

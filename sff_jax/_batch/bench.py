@@ -29,7 +29,7 @@ from sff_jax._common.status import Status
 from sff_jax._runtime.compile_cache import disable_compilation_cache
 from sff_jax._runtime.environment import environment
 from sff_jax._scenario.presets import get_scenario
-from sff_jax._scenario.scenario import ChiefElements, Scenario
+from sff_jax._scenario.scenario import ChiefElements, Limits, Scenario
 from sff_jax._solve.solvers import solve
 from sff_jax._solve.timed import METHODS
 
@@ -39,12 +39,25 @@ NEVER_STOP = dict(pos_tol_km=-1.0, vel_tol_km_s=-1.0, rho_tol_pct=-1.0, du_tol=-
 IPOPT_MAX_BATCH = 64
 
 
-def bench_scenarios(n_steps: int, batch: int) -> list[Scenario]:
-    """The benchmark batch: thesis-mpsp-ecc, t_f = N s, e spread over [0.05, 0.3]."""
+def bench_scenarios(n_steps: int, batch: int, limits: str | None = None,
+                    limit_fraction: float = 0.8) -> list[Scenario]:
+    """The benchmark batch: thesis-mpsp-ecc, t_f = N s, e spread over [0.05, 0.3]. With
+    `limits` ("box" or "ball"), each scenario gets a `[limits]` section with u_max at
+    `limit_fraction` of its unbounded MPSP-RK4 optimum's peak (in that norm), so the bound is
+    active on every scenario."""
     base = get_scenario("thesis-mpsp-ecc").replace(tf_s=float(n_steps), dt_s=1.0)
     eccs = np.linspace(0.05, 0.3, batch) if batch > 1 else [base.chief.e]
-    return [base.replace(chief=ChiefElements(12000.0, float(e), 0.0, 0.0, 0.0, 10.0))
-            for e in eccs]
+    out = [base.replace(chief=ChiefElements(12000.0, float(e), 0.0, 0.0, 0.0, 10.0))
+           for e in eccs]
+    if limits is None:
+        return out
+    params, wrap = _batch_call(out)
+    free = jax.jit(wrap(_function("mpsp", "kepler")))(params)
+    U = np.asarray(free.controls).reshape(batch, n_steps, 3)
+    peaks = (np.abs(U).max(axis=(1, 2)) if limits == "box"
+             else np.linalg.norm(U, axis=2).max(axis=1))
+    return [s.replace(limits=Limits(float(limit_fraction * pk), limits))
+            for s, pk in zip(out, peaks, strict=True)]
 
 
 def _function(method: str, model: str, options: dict | None = None, verify: bool = False):
@@ -77,10 +90,13 @@ def _spread(runs):
 
 
 def bench_one(method: str, batch: int, n_steps: int, *, repeats: int = 3, model: str = "kepler",
-              k1: int = 2, k2: int = 12) -> dict | None:
-    """One result row (see the module docstring); None where the method is skipped."""
-    scenarios = bench_scenarios(n_steps, batch)
-    row = {"method": method, "batch": batch, "N": n_steps, "model": model}
+              k1: int = 2, k2: int = 12, limits: str | None = None,
+              limit_fraction: float = 0.8) -> dict | None:
+    """One result row (see the module docstring); None where the method is skipped.
+    `limits`, `limit_fraction`: see `bench_scenarios`."""
+    scenarios = bench_scenarios(n_steps, batch, limits, limit_fraction)
+    row = {"method": method, "batch": batch, "N": n_steps, "model": model, "limits": limits,
+           "limit_fraction": limit_fraction if limits else None}
     if method == "ipopt":
         return _bench_ipopt(row, scenarios, repeats, model)
     params, wrap = _batch_call(scenarios)
@@ -136,7 +152,8 @@ def _bench_ipopt(row, scenarios, repeats, model):
     s0 = scenarios[0]
     ipopt_model = model if model in ("hcw", "kepler", "j2") else "kepler"
     t0 = time.perf_counter()
-    problem = IpoptTransfer(ipopt_model, s0.n_steps, s0.dt_s, s0.mu_km3_s2, 0.0)
+    problem = IpoptTransfer(ipopt_model, s0.n_steps, s0.dt_s, s0.mu_km3_s2, 0.0,
+                            norm=None if s0.limits is None else s0.limits.norm)
     problem.solve(s0)  # CasADi builds its function objects on first use
     first = time.perf_counter() - t0
     totals, results = [], []
@@ -184,7 +201,7 @@ def headline_ratios(results: list[dict]) -> list[dict]:
 
 
 def run_bench(methods, batches, ns, *, repeats: int = 3, model: str = "kepler",
-              progress=None) -> dict:
+              progress=None, limits: str | None = None, limit_fraction: float = 0.8) -> dict:
     """Every (method, batch, N) row, the headline ratios and the N-scaling exponents.
 
     Turns JAX's persistent compilation cache off for the rest of the process, so `compile_s`
@@ -199,12 +216,14 @@ def run_bench(methods, batches, ns, *, repeats: int = 3, model: str = "kepler",
             for batch in batches:
                 if progress:
                     progress(f"bench {method} batch {batch} N {n} ...")
-                row = bench_one(method, batch, n, repeats=repeats, model=model)
+                row = bench_one(method, batch, n, repeats=repeats, model=model, limits=limits,
+                                limit_fraction=limit_fraction)
                 if row is not None:
                     results.append(row)
                     if progress:
                         progress(json.dumps(row))
-    return {**environment(), "model": model, "repeats": repeats, "results": results,
+    return {**environment(), "model": model, "repeats": repeats, "limits": limits,
+            "limit_fraction": limit_fraction if limits else None, "results": results,
             "gmpsp_over_mpsp": headline_ratios(results),
             "scaling": scaling_exponents(results)}
 
@@ -213,7 +232,9 @@ def format_bench(report: dict) -> str:
     """The report as a text table."""
     lines = [f"device {report['device']} x{report['devices']}, {report['dtype']}, "
              f"{report['cores']} cores, jax {report['versions']['jax']}, model {report['model']}, "
-             f"medians of {report['repeats']}",
+             f"medians of {report['repeats']}"
+             + (f", limits {report['limits']} at {report['limit_fraction']:g} of the unbounded "
+                "peak" if report.get("limits") else ""),
              f"XLA_FLAGS {report.get('xla_flags') or '(none)'}"]
     lines.append(f"{'method':<11} {'batch':>5} {'N':>6} {'iter [ms]':>10} {'iter/scn [ms]':>13} "
                  f"{'solve [s]':>10} {'scn/s':>9} {'it':>3} {'compile [s]':>11} "

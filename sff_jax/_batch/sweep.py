@@ -50,7 +50,7 @@ from sff_jax._batch.sweep_dir import (
 from sff_jax._common.status import Status
 from sff_jax._runtime.environment import environment
 from sff_jax._runtime.resources import HOST_BYTES_PER_ROW, check_fits, solve_bytes
-from sff_jax._scenario.scenario import PlantOverride, Scenario, ScenarioError
+from sff_jax._scenario.scenario import Limits, PlantOverride, Scenario, ScenarioError
 from sff_jax._solve.solution import Solution
 from sff_jax._solve.solvers import solve
 from sff_jax._solve.timed import METHODS, default_model, method_solver
@@ -86,11 +86,13 @@ AXES: dict[str, AxisSpec] = {a.key: a for a in (
     AxisSpec("weights.q", "", None, "q_weight"),
     AxisSpec("weights.r", "", None, "r_weight"),
     AxisSpec("model.mu_km3_s2", "km3/s2", None, "mu_km3_s2"),
+    AxisSpec("limits.u_max_km_s2", "km/s2", "limits", "u_max_km_s2"),
 )}
 """Every numeric scenario-file key a sweep can vary (`--axis KEY=SPEC`): the chief's elements,
 both relative orbits, the real plant's chief a and e (the `[plant]` section: model
-uncertainty, chapter 8), the weights and μ. (`transfer.*` would change the grid size N, which
-one compiled sweep cannot; J2 on/off is `--j2`.)"""
+uncertainty, chapter 8), the weights, μ and the control limit (a base scenario without a
+`[limits]` section gets one with the default norm, "box"). (`transfer.*` would change the
+grid size N, which one compiled sweep cannot; J2 on/off is `--j2`.)"""
 
 AXIS_ALIASES = {"e": "chief.e", "rho_f": "deputy.final.rho_km",
                 "theta0": "deputy.initial.theta_deg", "a_km": "chief.a_km",
@@ -222,7 +224,8 @@ def table_scenarios(base: Scenario, table: dict[str, np.ndarray]) -> list[Scenar
             if column in by_column:
                 axis = by_column[column]
                 changes.setdefault(axis.section, {})[axis.field] = float(values[k])
-        top = {section: dataclasses.replace(getattr(base, section) or PlantOverride(), **fields)
+        empty = {"plant": PlantOverride(), "limits": Limits(u_max_km_s2=1.0)}
+        top = {section: dataclasses.replace(getattr(base, section) or empty[section], **fields)
                for section, fields in changes.items() if section is not None}
         top.update(changes.get(None, {}))
         if J2_COLUMN in table:  # J2 on/off is the world's: the design model's and the plant's

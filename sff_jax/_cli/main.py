@@ -496,8 +496,11 @@ def _cmd_bench(args) -> int:
             for batch in {1, max(batches)}:
                 check_solve_fits(m.removesuffix("-euler"), n, None if batch == 1 else batch,
                                  what=f"bench {m} at --N {n} and --batch {batch}")
+    if not 0 < args.limit_fraction:
+        raise UsageError(f"--limit-fraction {args.limit_fraction}: must be > 0")
     report = run_bench(methods, batches, ns, repeats=args.repeats, model=args.model,
-                       progress=lambda msg: print(msg, file=sys.stderr, flush=True))
+                       progress=lambda msg: print(msg, file=sys.stderr, flush=True),
+                       limits=args.limits, limit_fraction=args.limit_fraction)
     if args.json:
         _print_json(report)
     else:
@@ -674,6 +677,11 @@ def build_parser() -> argparse.ArgumentParser:
                    help="timed repeats (default 3)")
     p.add_argument("--model", choices=list(MODELS), default="kepler",
                    help="model every method runs on (default kepler)")
+    p.add_argument("--limits", choices=["box", "ball"], default=None,
+                   help="bounded problems: each scenario's u_max at --limit-fraction of its "
+                   "unbounded MPSP-RK4 peak, in this norm (default: unbounded)")
+    p.add_argument("--limit-fraction", type=float, default=0.8,
+                   help="u_max as a fraction of the unbounded peak (default 0.8)")
     p.add_argument("--json", action="store_true", help="print one JSON document")
     p.set_defaults(func=_cmd_bench)
 

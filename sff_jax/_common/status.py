@@ -13,6 +13,7 @@ class Status(enum.IntEnum):
     MAX_ITERATIONS = 1
     DIVERGED = 2
     FAILED = 3
+    INFEASIBLE = 4
 
     @property
     def label(self) -> str:
@@ -29,6 +30,10 @@ _MESSAGES = {
                            "increase max_iter, or check that the problem is feasible",
     Status.DIVERGED: "diverged: the iterates or the trajectory grew without bound or became NaN",
     Status.FAILED: "failed: a linear solve was singular or the plant integration failed",
+    Status.INFEASIBLE: "infeasible: no control history within the limits [limits] reaches the "
+                       "target (a separating direction proves the linearised terminal "
+                       "condition unreachable on consecutive updates): raise "
+                       "limits.u_max_km_s2 or the transfer time",
 }
 
 

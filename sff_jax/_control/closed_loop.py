@@ -2,7 +2,9 @@
 
 Each runs the sampled controller against the plant model named by `model` (the real plant's
 chief, `params.plant`), then scores the applied control history on the truth plant. All are
-compiled once per (model, options, N) and `vmap` over batches of `ScenarioParams`.
+compiled once per (model, options, N) and `vmap` over batches of `ScenarioParams`. With a
+`[limits]` section the commands are saturated (`Saturated`: a thruster that cannot give more)
+and the controller is not told: its terminal error says what that costs.
 """
 
 import equinox as eqx
@@ -14,12 +16,25 @@ from sff_jax._control.lqr import lqr_tracker
 from sff_jax._control.sdre import SDRETracker, sdre_tracker, settling_time
 from sff_jax._dynamics.model import InertialTruth, Model, default_plant, get_model
 from sff_jax._dynamics.simulate import simulate_controller
-from sff_jax._scenario.params import ScenarioParams
+from sff_jax._scenario.params import ControlLimits, ScenarioParams
 from sff_jax._scenario.relative_orbit import initial_state
 from sff_jax._solve.solution import Solution, score
 
 
+class Saturated(eqx.Module):
+    """`controller` with every command clipped to `limits` (`ControlLimits.clip`)."""
+
+    controller: eqx.Module
+    limits: ControlLimits
+
+    def __call__(self, t, X, c):
+        u, c = self.controller(t, X, c)
+        return self.limits.clip(u), c
+
+
 def _run(controller, state0, params: ScenarioParams, model: Model, n_steps: int):
+    if params.limits is not None:
+        controller = Saturated(controller, params.limits)
     traj, final_state = simulate_controller(model, params.plant, initial_state(params),
                                             controller, state0, params.dt, n_steps, throw=False)
     status = jnp.where(traj.success, Status.CONVERGED, Status.FAILED)

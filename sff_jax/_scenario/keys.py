@@ -28,6 +28,7 @@ SCENARIO_KEYS: tuple[str, ...] = (
     *(f"deputy.initial.{k}" for k in _ORBIT),
     *(f"deputy.final.{k}" for k in _ORBIT),
     "transfer.tf_s", "transfer.dt_s", "weights.q", "weights.r", "model.mu_km3_s2", "model.j2",
+    "limits.u_max_km_s2",
 )
 """Every numeric scenario-file key: the names of inputs everywhere (gradients `--wrt`, sweep
 `--axis`, the Python API)."""
@@ -46,10 +47,19 @@ def base_value(scenario: Scenario, key: str) -> float:
         return float(getattr(scenario.chief, name))
     if section.startswith("deputy."):
         return float(getattr(getattr(scenario, section.split(".")[1]), name))
+    if key == "limits.u_max_km_s2":
+        _need_limits(scenario, key)
+        return float(scenario.limits.u_max_km_s2)
     return {"transfer.tf_s": scenario.tf_s, "transfer.dt_s": scenario.dt_s,
             "weights.q": scenario.q_weight, "weights.r": scenario.r_weight,
             "model.mu_km3_s2": scenario.mu_km3_s2,
             "model.j2": J2_EARTH if scenario.j2 else 0.0}[key]
+
+
+def _need_limits(scenario: Scenario, key: str) -> None:
+    if scenario.limits is None:
+        raise ScenarioError(f"{key}: the scenario has no [limits] section (add one, with its "
+                            "norm, to use the control limit as an input)")
 
 
 def check_keys(keys) -> None:
@@ -84,6 +94,9 @@ def _setter(scenario: Scenario, key: str) -> Callable:
         return lambda p, v: eqx.tree_at(lambda q: q.q_weight, p, v)
     if key == "weights.r":
         return lambda p, v: eqx.tree_at(lambda q: q.r_weight, p, v)
+    if key == "limits.u_max_km_s2":
+        _need_limits(scenario, key)
+        return lambda p, v: eqx.tree_at(lambda q: q.limits.u_max, p, v)
     if key == "model.mu_km3_s2":
         return lambda p, v: eqx.tree_at(lambda q: q.plant.mu, eqx.tree_at(
             lambda q: q.dynamics.mu, p, v), v)

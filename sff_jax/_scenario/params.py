@@ -60,6 +60,25 @@ class RelativeOrbitParams(eqx.Module):
     """Out-of-plane slope n (z amplitude in phase with y)."""
 
 
+class ControlLimits(eqx.Module):
+    """The thrust limit of a `[limits]` section: |u_i| ≤ `u_max` km/s² on each Hill axis
+    (`norm="box"`) or |u| ≤ `u_max` (`norm="ball"`). `u_max` is an array leaf (a sweep axis, a
+    gradient input); the norm is static."""
+
+    u_max: Scalar
+    """Largest control acceleration, km/s²."""
+    norm: str = eqx.field(static=True, default="box")
+    """"box" (per Hill axis) or "ball" (Euclidean norm)."""
+
+    def clip(self, u):
+        """The admissible command nearest to `u` (3,) km/s²: each axis clipped (box), or `u`
+        scaled back onto the sphere |u| = u_max (ball). A saturated thruster."""
+        if self.norm == "box":
+            return jnp.clip(u, -self.u_max, self.u_max)
+        size = jnp.linalg.norm(u)
+        return u * jnp.minimum(1.0, self.u_max / jnp.maximum(size, 1e-300))
+
+
 class ScenarioParams(eqx.Module):
     """Everything numeric about a transfer. `n_steps` (the grid size N) is the only static part."""
 
@@ -78,6 +97,8 @@ class ScenarioParams(eqx.Module):
     """Control weight r (R = r·I₃)."""
     n_steps: int = eqx.field(static=True)
     """Number of control steps N = t_f/Δt."""
+    limits: ControlLimits | None = None
+    """The control limit (`None`: unbounded controls)."""
 
     @property
     def tf(self) -> Scalar:

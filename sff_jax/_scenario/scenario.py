@@ -13,7 +13,16 @@ import jax.numpy as jnp
 import numpy as np
 
 from sff_jax._common.constants import J2_EARTH, MU_EARTH_KM3_S2, R_EARTH_KM
-from sff_jax._scenario.params import DynamicsParams, RelativeOrbitParams, ScenarioParams
+from sff_jax._scenario.params import (
+    ControlLimits,
+    DynamicsParams,
+    RelativeOrbitParams,
+    ScenarioParams,
+)
+
+LIMIT_NORMS = ("box", "ball")
+"""`[limits] norm`: "box" bounds each Hill axis, |u_i| ≤ u_max; "ball" the magnitude,
+|u| ≤ u_max."""
 
 
 class ScenarioError(ValueError):
@@ -100,6 +109,29 @@ class PlantOverride:
 
 
 @dataclass(frozen=True)
+class Limits:
+    """The `[limits]` section: the thruster's largest acceleration `u_max_km_s2` (km/s², > 0),
+    per Hill axis (`norm = "box"`, |u_i| ≤ u_max) or in magnitude (`norm = "ball"`,
+    |u| ≤ u_max). MPSP and G-MPSP solve the bounded problem; LQR and SDRE fly clipped
+    commands."""
+
+    u_max_km_s2: float
+    norm: str = "box"
+
+    def check(self) -> None:
+        """Raise `ScenarioError` on a non-number, u_max ≤ 0 or an unknown norm."""
+        u = _check_number("limits.u_max_km_s2", self.u_max_km_s2)
+        if u <= 0:
+            raise ScenarioError(f"limits.u_max_km_s2 = {u}: the control limit must be > 0 km/s²")
+        if self.norm not in LIMIT_NORMS:
+            raise ScenarioError(f"limits.norm = {self.norm!r}: choose one of "
+                                f"{', '.join(repr(n) for n in LIMIT_NORMS)}")
+
+    def params(self) -> ControlLimits:
+        return ControlLimits(u_max=_f64(self.u_max_km_s2), norm=self.norm)
+
+
+@dataclass(frozen=True)
 class Scenario:
     """One reconfiguration problem: chief, deputy initial → final relative orbit, timing, model.
 
@@ -120,6 +152,7 @@ class Scenario:
     r_weight: float = 1e9
     plant: PlantOverride | None = None
     allow_subsurface_perigee: bool = False
+    limits: Limits | None = None
     name: str = "custom"
     notes: str = ""
 
@@ -163,6 +196,10 @@ class Scenario:
         self._check_perigee("chief", self.chief)
         if self.plant is not None:
             self._check_perigee("plant", self.plant_chief)
+        if self.limits is not None:
+            if not isinstance(self.limits, Limits):
+                raise ScenarioError(f"limits = {self.limits!r}: must be a [limits] section")
+            self.limits.check()
 
     def _check_perigee(self, prefix: str, chief: ChiefElements) -> None:
         if chief.perigee_km < R_EARTH_KM and not self.allow_subsurface_perigee:
@@ -213,7 +250,8 @@ class Scenario:
         return ScenarioParams(dynamics=self.dynamics_params(), plant=self.plant_params(),
                               initial=self.initial.params(), final=self.final.params(),
                               dt=_f64(self.dt_s), q_weight=_f64(self.q_weight),
-                              r_weight=_f64(self.r_weight), n_steps=self.n_steps)
+                              r_weight=_f64(self.r_weight), n_steps=self.n_steps,
+                              limits=None if self.limits is None else self.limits.params())
 
     def replace(self, **changes) -> "Scenario":
         """A copy with fields changed, validated again."""
@@ -235,4 +273,6 @@ class Scenario:
         if self.plant is not None:
             out["plant"] = {"a_km": self.plant_chief.a_km, "e": self.plant_chief.e,
                             "j2": self.plant_j2}
+        if self.limits is not None:
+            out["limits"] = dataclasses.asdict(self.limits)
         return out

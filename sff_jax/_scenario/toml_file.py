@@ -6,6 +6,7 @@ from pathlib import Path
 
 from sff_jax._scenario.scenario import (
     ChiefElements,
+    Limits,
     PlantOverride,
     RelativeOrbit,
     Scenario,
@@ -19,7 +20,10 @@ _TRANSFER_KEYS = ("tf_s", "dt_s")
 _MODEL_OPTIONAL = ("j2", "mu_km3_s2")
 _WEIGHTS_OPTIONAL = ("q", "r")
 _PLANT_OPTIONAL = ("a_km", "e", "j2")
-_TOP_LEVEL = ("chief", "deputy", "transfer", "model", "weights", "plant", "name", "notes")
+_LIMITS_KEYS = ("u_max_km_s2",)
+_LIMITS_OPTIONAL = ("norm",)
+_TOP_LEVEL = ("chief", "deputy", "transfer", "model", "weights", "plant", "limits", "name",
+              "notes")
 
 
 def _table(doc: dict, key: str, path: str, required: bool = True) -> dict:
@@ -73,6 +77,11 @@ def scenario_from_mapping(doc: dict, name: str = "custom") -> Scenario:
         plant_table = _table(doc, "plant", "plant")
         _keys(plant_table, "plant", (), _PLANT_OPTIONAL)
         plant = PlantOverride(**plant_table)
+    limits = None
+    if "limits" in doc:
+        limits_table = _table(doc, "limits", "limits")
+        _keys(limits_table, "limits", _LIMITS_KEYS, _LIMITS_OPTIONAL)
+        limits = Limits(**limits_table)
     for key in ("name", "notes"):
         if key in doc and not isinstance(doc[key], str):
             raise ScenarioError(f"{key} = {doc[key]!r}: must be a string")
@@ -85,7 +94,7 @@ def scenario_from_mapping(doc: dict, name: str = "custom") -> Scenario:
         mu_km3_s2=model.get("mu_km3_s2", defaults["mu_km3_s2"].default),
         q_weight=weights.get("q", defaults["q_weight"].default),
         r_weight=weights.get("r", defaults["r_weight"].default),
-        plant=plant,
+        plant=plant, limits=limits,
         allow_subsurface_perigee=chief.get("allow_subsurface_perigee", False),
         name=doc.get("name", name), notes=doc.get("notes", ""),
     )
@@ -149,4 +158,7 @@ def scenario_to_toml(scenario: Scenario) -> str:
             value = getattr(s.plant, key)
             if value is not None:
                 lines.append(f"{key} = {_toml_value(value)}")
+    if s.limits is not None:
+        lines += ["", "[limits]", f"u_max_km_s2 = {_toml_value(s.limits.u_max_km_s2)}",
+                  f"norm = {_toml_value(s.limits.norm)}"]
     return "\n".join(lines) + "\n"

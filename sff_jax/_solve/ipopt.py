@@ -4,9 +4,15 @@ min ½Σ U_kᵀR_kU_k (R_k = Δt·r·I₃) subject to X_{k+1} = F_RK4(X_k, U_k),
 X_N = X*(t_f), by multiple shooting with IPOPT's exact Hessian. The dynamics are written here
 again, symbolically in CasADi (models `hcw`, `kepler`, `j2`), and the chief's anomaly comes from
 NumPy's own Kepler solve, so the optimum shares no code with the JAX solvers it checks.
-The problem is built once per (model, N) as a parametric `Opti` problem; re-solving for new
-numbers (initial state, target, chief) skips the symbolic set-up, which is how a user would
-sweep with it.
+The problem is built once per (model, N, limit norm) as a parametric `Opti` problem;
+re-solving for new numbers (initial state, target, chief, u_max) skips the symbolic set-up,
+which is how a user would sweep with it.
+
+**Control limits** (`[limits]`): the decision variables are the scaled controls V = U/u_max,
+bounded by |V_i| ≤ 1 (box) or |V|² ≤ 1 (ball, one smooth inequality per step). Unscaled, the
+controls are ~1e-6 km/s² against an objective weight r·Δt ~ 1e9 and IPOPT stalls once bounds
+are active (its bound-push and barrier terms are absolute); scaled, it converges in tens of
+iterations. Without limits the controls are not scaled (u_max = 1), as before.
 """
 
 import dataclasses
@@ -103,15 +109,19 @@ class IpoptTransfer:
     it for any scenario of that shape."""
 
     def __init__(self, model: str, n_steps: int, dt: float, mu: float, j2: float,
-                 r_e: float = 6378.137, tol: float = 1e-12):
+                 r_e: float = 6378.137, tol: float = 1e-12, norm: str | None = None):
         if model not in IPOPT_MODELS:
             raise ValueError(f"the ipopt peer supports models {', '.join(IPOPT_MODELS)}")
+        if norm not in (None, "box", "ball"):
+            raise ValueError(f"norm = {norm!r}: None, 'box' or 'ball'")
         ca = _casadi()
         t0 = time.perf_counter()
-        self.model, self.n_steps, self.dt = model, n_steps, dt
+        self.model, self.n_steps, self.dt, self.norm = model, n_steps, dt, norm
         opti = ca.Opti()
         X = opti.variable(6, n_steps + 1)
-        U = opti.variable(3, n_steps)
+        V = opti.variable(3, n_steps)  # U / u_scale
+        self._u_scale = opti.parameter()
+        U = self._u_scale * V
         self._x0, self._xf = opti.parameter(6), opti.parameter(6)
         self._chief = opti.parameter(15, 3 * n_steps)  # t_k, t_k + Δt/2, t_k + Δt per step
         self._omega, self._r = opti.parameter(), opti.parameter()
@@ -141,11 +151,15 @@ class IpoptTransfer:
         opti.subject_to(X[:, 1:] == stepper(*args))
         opti.subject_to(X[:, 0] == self._x0)
         opti.subject_to(X[:, -1] == self._xf)
-        opti.minimize(0.5 * dt * self._r * ca.sumsqr(U))
+        if norm == "box":
+            opti.subject_to(opti.bounded(-1.0, V, 1.0))
+        elif norm == "ball":
+            opti.subject_to(ca.sum1(V**2) <= 1.0)
+        opti.minimize(0.5 * dt * self._r * self._u_scale**2 * ca.sumsqr(V))
         opti.solver("ipopt", {"print_time": False},
                     {"print_level": 0, "tol": tol, "constr_viol_tol": 1e-12,
                      "sb": "yes", "max_iter": 200})
-        self._opti, self._X, self._U = opti, X, U
+        self._opti, self._X, self._V = opti, X, V
         self.build_s = time.perf_counter() - t0
 
     def solve(self, scenario: Scenario, controls0: np.ndarray | None = None) -> IpoptResult:
@@ -153,6 +167,11 @@ class IpoptTransfer:
 
         if scenario.n_steps != self.n_steps or scenario.dt_s != self.dt:
             raise ValueError("scenario grid differs from the one this problem was built for")
+        norm = None if scenario.limits is None else scenario.limits.norm
+        if norm != self.norm:
+            raise ValueError(f"the scenario's limit norm {norm!r} differs from the one this "
+                             f"problem was built for ({self.norm!r})")
+        scale = 1.0 if scenario.limits is None else float(scenario.limits.u_max_km_s2)
         p = scenario.params()
         opti = self._opti
         times = self.dt * np.arange(self.n_steps)
@@ -162,17 +181,19 @@ class IpoptTransfer:
         opti.set_value(self._xf, np.asarray(target_state(p)))
         opti.set_value(self._omega, float(p.dynamics.mean_motion))
         opti.set_value(self._r, scenario.r_weight)
-        opti.set_initial(self._U, 0 if controls0 is None else np.asarray(controls0).T)
+        opti.set_value(self._u_scale, scale)
+        opti.set_initial(self._V, 0 if controls0 is None else np.asarray(controls0).T / scale)
         opti.set_initial(self._X, np.tile(np.asarray(initial_state(p))[:, None],
                                           (1, self.n_steps + 1)))
         t0 = time.perf_counter()
         try:
             sol = opti.solve()
             stats = sol.stats()
-            U, X = np.asarray(sol.value(self._U)).T, np.asarray(sol.value(self._X)).T
+            V, X = np.asarray(sol.value(self._V)).T, np.asarray(sol.value(self._X)).T
         except RuntimeError:
             stats = opti.stats()
-            U, X = np.asarray(opti.debug.value(self._U)).T, np.asarray(opti.debug.value(self._X)).T
+            V, X = np.asarray(opti.debug.value(self._V)).T, np.asarray(opti.debug.value(self._X)).T
+        U = scale * V
         solve_s = time.perf_counter() - t0
         return IpoptResult(controls=U, states=X, effort=float(np.sum(U**2) * self.dt),
                            status=str(stats.get("return_status")),
@@ -183,5 +204,6 @@ class IpoptTransfer:
 def solve_ipopt(scenario: Scenario, model: str = "kepler") -> IpoptResult:
     """Build and solve the scenario's discretised problem with IPOPT (`IpoptTransfer`)."""
     problem = IpoptTransfer(model, scenario.n_steps, scenario.dt_s, scenario.mu_km3_s2,
-                            1.08263e-3 if scenario.j2 else 0.0)
+                            1.08263e-3 if scenario.j2 else 0.0,
+                            norm=None if scenario.limits is None else scenario.limits.norm)
     return problem.solve(scenario)

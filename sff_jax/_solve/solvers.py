@@ -291,7 +291,8 @@ def _ipopt_solution(scenario: Scenario, model: Model) -> Solution:
         raise ValueError(f"the IPOPT peer writes its own symbolic models: choose one of "
                          f"{', '.join(IPOPT_MODELS)}, not {model.name!r}")
     result = solve_ipopt(scenario, model.name)
-    status = Status.CONVERGED if result.status == "Solve_Succeeded" else Status.FAILED
+    status = {"Solve_Succeeded": Status.CONVERGED,
+              "Infeasible_Problem_Detected": Status.INFEASIBLE}.get(result.status, Status.FAILED)
     return score("ipopt", scenario.params(), jnp.asarray(result.controls),
                  jnp.asarray(result.states), jnp.asarray(status, dtype=jnp.int32),
                  result.iterations, info={"ipopt_solve_s": result.solve_s})

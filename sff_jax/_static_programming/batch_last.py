@@ -101,9 +101,10 @@ def terminal_last(fmap: DiscreteMap, U, x0, chiefs, dyn, dt):
     return map_last(fmap).terminal(x0, U, dyn, dt, chiefs)
 
 
-def chunk_update(fmap: DiscreteMap, U, x0, dY, chiefs, dyn, dt, r_k):
+def chunk_update(fmap: DiscreteMap, U, x0, dY, chiefs, dyn, dt, r_k, limits=None):
     """One MPSP update for G scenarios, all arrays batch last: `U` (N, m, G), `x0` (n, G),
-    `dY` (p, G), `chiefs` leaves (N, G), `dyn` leaves (G,), `dt` and `r_k` (G,).
+    `dY` (p, G), `chiefs` leaves (N, G), `dyn` leaves (G,), `dt` and `r_k` (G,), `limits`
+    (`ControlLimits` with `u_max` (G,), or None).
 
     The states under `U` by `map_last(fmap).rollout`; W_N = ∂h/∂X_N, then per step, in one
     reverse scan: the columns of ∂F_k/∂X_k and ∂F_k/∂U_k by n + m JVPs, B_k = W_{k+1}∂F_k/∂U_k,
@@ -133,7 +134,7 @@ def chunk_update(fmap: DiscreteMap, U, x0, dY, chiefs, dyn, dt, r_k):
     _, B = jax.lax.scan(back, W_N, (chiefs, states[:-1], U), reverse=True)  # (N, p, m, G)
     A_acc = (B[:, :, None] * B[:, None]).sum(axis=(0, 3))
     b_acc = (B * U[:, None]).sum(axis=(0, 2))
-    return closed_form_update_last(B, dY, r_k, A_acc, b_acc)
+    return closed_form_update_last(B, dY, r_k, A_acc, b_acc, limits)
 
 
 def _to_chunks(x, size, chunk):
@@ -183,9 +184,10 @@ def chunk_terminal(fmap: DiscreteMap, U, x0, chiefs, dyn, dt):
 
 def batched_iterations(fmap: DiscreteMap, single_update, options: IterationOptions,
                        batched: bool = True, unrolled: bool = False):
-    """`iterations(U0, x0, chiefs, dyn, dt, r_k, target) -> IterationResult`: MPSP's whole
-    iteration (`sff_jax._static_programming.iteration.iterate`) from the guess `U0` (N, m) towards
-    `target` (p,), with `single_update(U, x0, dY, chiefs, dyn, dt, r_k) -> (U_new, cond)` and
+    """`iterations(U0, x0, chiefs, dyn, dt, r_k, target, limits) -> IterationResult`: MPSP's
+    whole iteration (`sff_jax._static_programming.iteration.iterate`) from the guess `U0`
+    (N, m) towards `target` (p,) within `limits` (None: unbounded), with
+    `single_update(U, x0, dY, chiefs, dyn, dt, r_k, limits) -> (U_new, cond, infeasible)` and
     the discrete map's terminal output h(X_N) as the evaluation.
 
     Under `vmap` (`batched=True`) the iteration itself runs batch last, one chunk of `CHUNK`
@@ -199,9 +201,9 @@ def batched_iterations(fmap: DiscreteMap, single_update, options: IterationOptio
     `unrolled=True`: its fixed-length, differentiable form (`iterate`), one scenario only.
     """
     def driver(terminal, update):
-        def iterations(U0, x0, chiefs, dyn, dt, r_k, target):
+        def iterations(U0, x0, chiefs, dyn, dt, r_k, target, limits):
             return iterate(U0, lambda U: ((), terminal(U, x0, chiefs, dyn, dt)),
-                           lambda U, _, dY: update(U, x0, dY, chiefs, dyn, dt, r_k),
+                           lambda U, _, dY: update(U, x0, dY, chiefs, dyn, dt, r_k, limits),
                            target, dt, options, unrolled=unrolled)
 
         return iterations

@@ -139,14 +139,16 @@ def _sensitivities(model: Model, dyn, dt, U, states, method: str, chiefs, integr
     return B
 
 
-def gmpsp_chunk_update(model: Model, method: str, U, states, dY, chiefs, dyn, dt, r_k):
+def gmpsp_chunk_update(model: Model, method: str, U, states, dY, chiefs, dyn, dt, r_k,
+                       limits=None):
     """One G-MPSP update for G scenarios with the batch as the last axis of every array (the
     layout of `sff_jax._static_programming.batch_last`): `U` (N, m, G), `states` (N+1, n, G), `dY`
     (p, G),
     `chiefs` leaves (N, s, G), `dyn` leaves (G,), `dt`, `r_k` (G,). The same backward adjoint
     as `gmpsp_sensitivities` (fixed-step `method`), its right-hand side vmapped over the last
     axis, so a step's arithmetic runs over all G scenarios at once instead of over the six
-    entries of one state. **Returns:** U_new (N, m, G), cond₁(A_λ) (G,)."""
+    entries of one state. `limits`: as `chunk_update`'s. **Returns:** U_new (N, m, G),
+    cond₁(A_λ) (G,), infeasible (G,)."""
     field = _batch_last.field_last(model)
 
     def rhs(c, y, u, d):
@@ -162,7 +164,7 @@ def gmpsp_chunk_update(model: Model, method: str, U, states, dY, chiefs, dyn, dt
     _, B = jax.lax.scan(back, W_N, (U, states[1:], chiefs), reverse=True)  # (N, p, m, G)
     A_acc = (B[:, :, None] * B[:, None]).sum(axis=(0, 3))
     b_acc = (B * U[:, None]).sum(axis=(0, 2))
-    return closed_form_update_last(B, dY, r_k, A_acc, b_acc)
+    return closed_form_update_last(B, dY, r_k, A_acc, b_acc, limits)
 
 
 def check_integrations(forward: str, backward: str,
@@ -207,9 +209,9 @@ def gmpsp_run(params: ScenarioParams, model: Model, *, guess: str = "lqr", contr
             states = rollout(U, x0, fwd_chiefs, dyn, dt)
         return states, m.to_hill(states[-1], dyn)
 
-    def single_update(U, states, dY, adj_chiefs, dyn, dt, r_k):
+    def single_update(U, states, dY, adj_chiefs, dyn, dt, r_k, limits):
         B = _sensitivities(m, dyn, dt, U, states, backward, adj_chiefs, integrator)
-        return closed_form_update(B, U, dY, r_k)
+        return closed_form_update(B, U, dY, r_k, limits)
 
     # Under vmap, a fixed-step adjoint runs batch last
     # (`sff_jax._static_programming.batch_last.batch_last`), with the acceleration-rows
@@ -221,7 +223,7 @@ def gmpsp_run(params: ScenarioParams, model: Model, *, guess: str = "lqr", contr
     r_k = dt * params.r_weight
 
     def update(U, states, dY):
-        return batched(U, states, dY, adj_chiefs, dyn, dt, r_k)
+        return batched(U, states, dY, adj_chiefs, dyn, dt, r_k, params.limits)
 
     result = iterate(U0, evaluate, update, target_state(params), dt, options,
                      unrolled=unrolled)

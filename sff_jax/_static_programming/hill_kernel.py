@@ -119,13 +119,13 @@ def hill_chunk_terminal(fmap: DiscreteMap, U, x0, chiefs, dyn, dt):
     return jnp.stack(x_N)
 
 
-def hill_chunk_update(fmap: DiscreteMap, U, x0, dY, chiefs, dyn, dt, r_k):
+def hill_chunk_update(fmap: DiscreteMap, U, x0, dY, chiefs, dyn, dt, r_k, limits=None):
     """One MPSP update for G scenarios of a second-order model, arrays batch last (the
     signature of `sff_jax._static_programming.batch_last.chunk_update`): `U` (N, 3, G), `x0` (6, G),
     `dY` (p, G), `chiefs` leaves (N, G), `dyn` leaves (G,), `dt` and `r_k` (G,). The states
-    under `U` are rolled out here, as component tuples.
+    under `U` are rolled out here, as component tuples. `limits`: as `chunk_update`'s.
 
-    **Returns:** U_new (N, 3, G) and cond₁(A_λ) (G,).
+    **Returns:** U_new (N, 3, G), cond₁(A_λ) (G,), infeasible (G,).
     """
     model = fmap.model
     step_adjoint = STEP_ADJOINTS[fmap.scheme]
@@ -142,7 +142,7 @@ def hill_chunk_update(fmap: DiscreteMap, U, x0, dY, chiefs, dyn, dt, r_k):
 
     init = _initial_carry(W_N, zero)
     (_, A_rows, b_rows), B = jax.lax.scan(back, init, (chiefs, xs, U_seq), reverse=True)
-    return _closed_form(B, A_rows, b_rows, dY, r_k)
+    return _closed_form(B, A_rows, b_rows, dY, r_k, limits)
 
 
 def _initial_carry(W_N, zero):
@@ -163,16 +163,21 @@ def _accumulate(A, b, B_k, u):
     return A, b
 
 
-def _closed_form(B, A_rows, b_rows, dY, r_k):
+def _closed_form(B, A_rows, b_rows, dY, r_k, limits=None):
     """Eq. MPSP_CNTRL from B (rows of three (N, G) arrays) and the accumulated lower triangle
-    of A = Σ B_kB_kᵀ and b = Σ B_kU_k. **Returns:** U_new (N, 3, G), cond₁(A_λ) (G,).
-    (B stays in rows: stacking it would copy the (N, p, 3, G) history once more.)"""
+    of A = Σ B_kB_kᵀ and b = Σ B_kU_k. **Returns:** U_new (N, 3, G), cond₁(A_λ) (G,),
+    infeasible (G,). (Unbounded, B stays in rows: stacking it would copy the (N, p, 3, G)
+    history once more; the bounded subproblem stacks it.)"""
     p = len(b_rows)
     A_acc = jnp.stack([jnp.stack([A_rows[max(r, s)][min(r, s)] for s in range(p)])
                        for r in range(p)])
-    nu, cond = multipliers_last(dY, r_k, A_acc, jnp.stack(b_rows))
+    b_acc = jnp.stack(b_rows)
+    if limits is not None:
+        B_arr = jnp.stack([jnp.stack(B[r], axis=1) for r in range(p)], axis=1)  # (N, p, 3, G)
+        return closed_form_update_last(B_arr, dY, r_k, A_acc, b_acc, limits)
+    nu, cond = multipliers_last(dY, r_k, A_acc, b_acc)
     U_new = [sum(B[r][a] * nu[r] for r in range(p)) / r_k for a in range(3)]
-    return jnp.stack(U_new, axis=1), cond
+    return jnp.stack(U_new, axis=1), cond, jnp.zeros(cond.shape, dtype=bool)
 
 
 def columns_times_field_jacobian(Wc: tuple, J: tuple) -> tuple:
@@ -198,7 +203,8 @@ def hill_adjoint_rhs(model, params, chief, y, u):
             tuple(-Wc[i] for i in ACC))
 
 
-def hill_gmpsp_chunk_update(model, method: str, U, states, dY, chiefs, dyn, dt, r_k):
+def hill_gmpsp_chunk_update(model, method: str, U, states, dY, chiefs, dyn, dt, r_k,
+                            limits=None):
     """`sff_jax._static_programming.gmpsp.gmpsp_chunk_update` for a second-order model: the same
     backward
     adjoint (one `method` step per interval, state re-anchored at X_{k+1}), with the
@@ -223,4 +229,4 @@ def hill_gmpsp_chunk_update(model, method: str, U, states, dY, chiefs, dyn, dt, 
 
     init = (tuple(W_N[:, j] for j in range(n)), zero_col[:, None] * zero_col[None], zero_col)
     (_, A_acc, b_acc), B = jax.lax.scan(back, init, (U_seq, x_next, chiefs), reverse=True)
-    return closed_form_update_last(B, dY, r_k, A_acc, b_acc)
+    return closed_form_update_last(B, dY, r_k, A_acc, b_acc, limits)

@@ -19,10 +19,15 @@ import jax.numpy as jnp
 from sff_jax._common import small_linalg as small_linalg
 from sff_jax._common.custom_types import Array, Float
 from sff_jax._common.status import Status
+from sff_jax._scenario.params import ControlLimits
 from sff_jax._scenario.relative_orbit import separation_error_pct
+from sff_jax._static_programming.bounds import bounded_update
 
 COND_LIMIT = 1e14
 """Condition number of A_λ beyond which the update is refused (status FAILED)."""
+INFEASIBLE_STREAK = 2
+"""Consecutive updates whose bounded subproblem is proven infeasible before the iteration
+stops `infeasible` (one such update can come from a linearisation far from the optimum)."""
 
 
 class IterationOptions(eqx.Module):
@@ -39,15 +44,26 @@ class IterationOptions(eqx.Module):
 
 
 def closed_form_update(B: Float[Array, "N p m"], U: Float[Array, "N m"], dY: Float[Array, " p"],
-                       r_k: Array) -> tuple[Array, Array]:
-    """One MPSP/G-MPSP update (thesis eq. MPSP_CNTRL) with R_k = r_k·I.
+                       r_k: Array, limits: ControlLimits | None = None) -> tuple:
+    """One MPSP/G-MPSP update (thesis eq. MPSP_CNTRL) with R_k = r_k·I; with `limits`, the
+    bounded subproblem of `sff_jax._static_programming.bounds`, from the unbounded multiplier.
 
-    **Returns:** the new controls (N, m) and cond₁(A_λ) (1-norm condition number).
+    **Returns:** the new controls (N, m), cond₁(A_λ) (1-norm condition number) and whether the
+    bounded subproblem was proven infeasible (False without limits).
     """
-    A_lam = -jnp.einsum("kpm,kqm->pq", B, B) / r_k
+    A_acc = jnp.einsum("kpm,kqm->pq", B, B)
     b_lam = jnp.einsum("kpm,km->p", B, U)
-    nu, cond = small_linalg.solve_and_cond1(A_lam, dY - b_lam)
-    return jnp.einsum("kpm,p->km", B, nu) / r_k, cond
+    nu, cond = small_linalg.solve_and_cond1(-A_acc / r_k, dY - b_lam)
+    return _controls(B, dY, r_k, b_lam, nu, cond, limits)
+
+
+def _controls(B, dY, r_k, b_acc, nu, cond, limits):
+    """U = R⁻¹Bᵀν (unbounded), or the bounded subproblem from ν; either layout."""
+    if limits is None:
+        U = jnp.einsum("kpm...,p...->km...", B, nu) / r_k
+        return U, cond, jnp.zeros(cond.shape, dtype=bool)
+    sub = bounded_update(B, b_acc - dY, r_k, limits, nu)
+    return sub.controls, cond, sub.infeasible
 
 
 def multipliers_last(dY, r_k, A_acc, b_acc):
@@ -58,14 +74,15 @@ def multipliers_last(dY, r_k, A_acc, b_acc):
     return jnp.moveaxis(nu, 0, -1), cond
 
 
-def closed_form_update_last(B, dY, r_k, A_acc, b_acc):
-    """The closed-form update (thesis eq. MPSP_CNTRL) from the accumulated sums, batch last.
+def closed_form_update_last(B, dY, r_k, A_acc, b_acc, limits: ControlLimits | None = None):
+    """The closed-form update (thesis eq. MPSP_CNTRL) from the accumulated sums, batch last;
+    with `limits` (`u_max` (G,)), the bounded subproblem from the unbounded multiplier.
 
     `B` (N, p, m, G) sensitivities, `dY` (p, G), `r_k` (G,), `A_acc` (p, p, G) = Σ_k B_kB_kᵀ,
-    `b_acc` (p, G) = Σ_k B_kU_k. **Returns:** U_new (N, m, G), cond₁(A_λ) (G,).
+    `b_acc` (p, G) = Σ_k B_kU_k. **Returns:** U_new (N, m, G), cond₁(A_λ) (G,), infeasible (G,).
     """
     nu, cond = multipliers_last(dY, r_k, A_acc, b_acc)
-    return (B * nu[None, :, None, :]).sum(axis=1) / r_k, cond
+    return _controls(B, dY, r_k, b_acc, nu, cond, limits)
 
 
 class IterationResult(eqx.Module):
@@ -92,8 +109,10 @@ def iterate(U0: Float[Array, "N m ..."], evaluate: Callable, update: Callable,
     """Run the MPSP iteration from the guess `U0`.
 
     `evaluate(U) -> (model states, Y_N (p,))` simulates the method's model;
-    `update(U, model_states, dY) -> (U_new (N, m), cond(A_λ))` is the method's sensitivities
-    followed by `closed_form_update`. History (length `max_iter` + 1, entry 0
+    `update(U, model_states, dY) -> (U_new (N, m), cond(A_λ), infeasible)` is the method's
+    sensitivities followed by `closed_form_update` (infeasible: the bounded subproblem was
+    proven unreachable; `INFEASIBLE_STREAK` such updates in a row end the solve
+    `infeasible`). History (length `max_iter` + 1, entry 0
     the guess, NaN past the last iterate): `dY_pos_km`, `dY_vel_km_s`, `rho_error_pct`,
     `effort` (∫|U|²dt) of each evaluated iterate.
 
@@ -137,13 +156,14 @@ def iterate(U0: Float[Array, "N m ..."], evaluate: Callable, update: Callable,
                 & (du <= options.du_tol))
 
     def running(carry):
-        _, _, _, _, i, done, _, _ = carry
+        _, _, _, _, i, done, _, _, _ = carry
         return (~done) & (i < options.max_iter)
 
     def body(carry):
-        U, states, Y, du, i, _, status, hist = carry
+        U, states, Y, du, i, _, status, hist, streak = carry
         dY = Y - target
-        U_new, cond_num = update(U, states, dY)
+        U_new, cond_num, infeasible = update(U, states, dY)
+        streak = jnp.where(infeasible, streak + 1, 0)
         bad_update = ~(cond_num < COND_LIMIT) | ~jnp.all(jnp.isfinite(U_new), axis=(0, 1))
         U_new = jnp.where(bad_update, U, U_new)
         states_new, Y_new = evaluate(U_new)
@@ -153,12 +173,15 @@ def iterate(U0: Float[Array, "N m ..."], evaluate: Callable, update: Callable,
         i_new = i + 1
         hist = record(hist, i_new, Y_new - target, Y_new, U_new)
         done_ok = converged(Y_new - target, Y_new, du_new)
+        unreachable = (streak >= INFEASIBLE_STREAK) & ~done_ok
         status = jnp.where(bad_update, Status.FAILED,
                            jnp.where(diverged, Status.DIVERGED,
-                                     jnp.where(done_ok, Status.CONVERGED,
-                                               Status.MAX_ITERATIONS))).astype(jnp.int32)
-        done = bad_update | diverged | done_ok
-        new = (U_new, states_new, Y_new, du_new, i_new, done, status, hist)
+                                     jnp.where(unreachable, Status.INFEASIBLE,
+                                               jnp.where(done_ok, Status.CONVERGED,
+                                                         Status.MAX_ITERATIONS))))
+        status = status.astype(jnp.int32)
+        done = bad_update | diverged | done_ok | unreachable
+        new = (U_new, states_new, Y_new, du_new, i_new, done, status, hist, streak)
         if not batch and not unrolled:
             return new
         # A batch: scenarios already done keep their carry (trailing batch axes broadcast).
@@ -167,12 +190,13 @@ def iterate(U0: Float[Array, "N m ..."], evaluate: Callable, update: Callable,
 
     init = (U0, states0, Y0, jnp.full(batch, jnp.inf), jnp.broadcast_to(jnp.asarray(0), batch),
             jnp.zeros(batch, dtype=bool),
-            jnp.full(batch, Status.MAX_ITERATIONS, dtype=jnp.int32), hist0)
+            jnp.full(batch, Status.MAX_ITERATIONS, dtype=jnp.int32), hist0,
+            jnp.zeros(batch, dtype=jnp.int32))
     if unrolled:
         final, _ = jax.lax.scan(lambda carry, _: (body(carry), None), init, None,
                                 length=options.max_iter)
     else:
         final = jax.lax.while_loop(lambda carry: jnp.any(running(carry)), body, init)
-    U, states, _, _, i, _, status, hist = final
+    U, states, _, _, i, _, status, hist, _ = final
     return IterationResult(controls=U, model_states=states, status=status, iterations=i,
                            history=hist)

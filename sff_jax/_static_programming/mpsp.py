@@ -119,15 +119,15 @@ def mpsp_run(params: ScenarioParams, model: Model, *, scheme: str = "rk4", guess
     # the batched kernel, one chunk of scenarios at a time, where they stay in cache), and
     # the evaluation needs only X_N. Under vmap the whole iteration runs batch last
     # (`batched_iterations`).
-    def single_update(U, x0, dY, chiefs, dyn, dt, r_k):
+    def single_update(U, x0, dY, chiefs, dyn, dt, r_k, limits):
         states = fmap.rollout(x0, U, dyn, dt, chiefs)
         B = mpsp_sensitivities(fmap, dyn, dt, U, states, chiefs)
-        return closed_form_update(B, U, dY, r_k)
+        return closed_form_update(B, U, dY, r_k, limits)
 
     iterations = batched_iterations(fmap, single_update, options, batched=batch_last,
                                     unrolled=unrolled)
     result = iterations(U0, x0, chiefs, dyn, params.dt, params.dt * params.r_weight,
-                        target_state(params))
+                        target_state(params), params.limits)
     states = fmap.rollout(x0, result.controls, dyn, params.dt, chiefs)
     return Run(controls=result.controls, model_states=states, status=result.status,
                iterations=result.iterations, history=result.history)
