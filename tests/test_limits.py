@@ -206,3 +206,66 @@ def test_cli_exits_with_the_non_convergence_status_when_infeasible(tmp_path, cap
                  str(path), "--json"])
     doc = json.loads(capsys.readouterr().out)
     assert code == EXIT_NOT_CONVERGED and doc["status"] == "infeasible"
+
+
+@pytest.mark.parametrize("norm", ["box", "ball"])
+def test_implicit_gradient_of_a_bounded_solve_matches_central_differences(unbounded_ecc,
+                                                                          norm):
+    """Active set held fixed (saturated axes or steps move with u_max only): ∂effort/∂u_max,
+    ∂/∂e and ∂/∂ρ_f of the bounded optimum at 80 % of the peak against central differences
+    of the solver itself, to 1e-6 relative."""
+    from sff_jax._scenario.keys import base_value
+
+    base, peaks = unbounded_ecc
+    s = base.replace(limits=sj.Limits(0.8 * peaks[norm], norm))
+    keys = ("limits.u_max_km_s2", "chief.e", "deputy.final.rho_km")
+    build = sj.params_with(s, keys)
+    x = jnp.array([base_value(s, k) for k in keys])
+
+    def effort(x):
+        return sj.solve(build(x), sj.MPSP(), model="kepler", verify=False).effort
+
+    check = sj.check_gradient(effort, x, rel_step=1e-5, scale=jnp.abs(x))
+    assert check.max_relative_error <= 1e-6, check
+    assert float(check.gradient[0]) < 0  # more thrust allowed: less effort
+
+
+def test_bounded_mpsp_euler_converges_within_the_limit(unbounded_ecc):
+    base, peaks = unbounded_ecc
+    s = base.replace(limits=sj.Limits(0.8 * peaks["box"], "box"))
+    sol = sj.solve(s.params(), sj.MPSP(scheme="euler"), model="kepler", verify=False)
+    assert int(sol.status) == sj.Status.CONVERGED
+    U = np.abs(np.asarray(sol.controls))
+    assert U.max() <= s.limits.u_max_km_s2 * (1 + 1e-12)
+    assert np.mean(U >= s.limits.u_max_km_s2 * (1 - 1e-9)) > 0.01
+
+
+def test_lqr_and_sdre_fly_saturated_commands(unbounded_ecc):
+    """The trackers are not told of the limit: their commands are clipped and the terminal
+    error shows the cost (LQR's first command is ~4x the bounded optimum's peak here)."""
+    base, peaks = unbounded_ecc
+    for norm in ("box", "ball"):
+        s = base.replace(limits=sj.Limits(0.8 * peaks[norm], norm))
+        for solver in (sj.LQR(), sj.SDRE()):
+            free = sj.solve(base.params(), solver, model="kepler")
+            clipped = sj.solve(s.params(), solver, model="kepler")
+            U = np.asarray(clipped.controls)
+            size = np.abs(U) if norm == "box" else np.linalg.norm(U, axis=1)
+            assert size.max() <= s.limits.u_max_km_s2 * (1 + 1e-12)
+            U_free = np.asarray(free.controls)
+            assert (np.abs(U_free) if norm == "box" else np.linalg.norm(U_free, axis=1)).max() \
+                > s.limits.u_max_km_s2  # the limit bites
+            assert float(clipped.terminal_position_error) != float(free.terminal_position_error)
+
+
+def test_control_limit_is_a_sweep_axis():
+    from sff_jax._batch.sweep import sweep_table, table_scenarios
+
+    base = sj.get_scenario("thesis-mpsp-ecc")
+    rows = table_scenarios(base, sweep_table({"limits.u_max_km_s2": "1e-7:3e-7:3"}))
+    assert [r.limits for r in rows] == [sj.Limits(u, "box") for u in (1e-7, 2e-7, 3e-7)]
+    ball = base.replace(limits=sj.Limits(1e-6, "ball"))
+    rows = table_scenarios(ball, sweep_table({"limits.u_max_km_s2": "2e-7"}))
+    assert rows[0].limits == sj.Limits(2e-7, "ball")
+    with pytest.raises(Exception, match="limits.u_max_km_s2 = -1e-07"):
+        table_scenarios(base, sweep_table({"limits.u_max_km_s2": "-1e-7"}))

@@ -25,10 +25,16 @@ user-written `Model`'s drag coefficient). `sff_jax.solve` picks one by its `adjo
 G-MPSP's iteration uses adjoint sensitivities (≈ J to ~1e-11); its implicit derivative uses the
 exact J of its own forward map (one fixed Dopri8 step per control interval), so both methods are
 differentiated as the discrete problems they converge on. A non-converged solve has no optimum
-to differentiate: its gradient is NaN (and `throw=True` raises instead). So is, for now, the
-implicit gradient of a solve whose control limit (`[limits]`) is active at the optimum; the
-unrolled adjoint refuses a scenario with limits (the bounded update's Newton loop is a
-`while_loop`, which reverse mode cannot differentiate).
+to differentiate: its gradient is NaN (and `throw=True` raises instead).
+
+**Control limits** (`[limits]`): the implicit derivative holds the active set fixed. On a
+saturated axis (box) the control is ±u_max and moves only with u_max; on a saturated step
+(ball) U_k = u_max·û_k and the step is free in the tangent plane of the sphere, where the
+Lagrangian gains the curvature η_k = |J_kᵀν|/u_max − r_k of |U_k|² = u_max². The same projected
+CG runs on the free directions; the derivative with respect to u_max (a scenario key) enters
+through the saturated controls. Right away from active-set changes (where the optimum is not
+differentiable). The unrolled adjoint refuses a scenario with limits (the bounded update's
+Newton loop is a `while_loop`, which reverse mode cannot differentiate).
 """
 
 import dataclasses
@@ -74,29 +80,88 @@ def terminal_output(solver, params, model, U, chiefs=None):
     return model.to_hill(states[-1], params.dynamics)
 
 
+class _ActiveSet(eqx.Module):
+    """The control limit's active set at the optimum, frozen for the derivative (module doc).
+    `free(v)` projects a control history (N, 3) onto the directions the optimum may move in
+    (box: the unsaturated axes; ball: every axis of an unsaturated step, the tangent plane of a
+    saturated one); `along` (N, 3) is how an active control moves per unit of u_max (±1 on a
+    saturated axis, the unit control û_k on a saturated step, 0 elsewhere); `eta` (N,) the
+    ball's extra curvature |J_kᵀν|/u_max − r_k on a saturated step (0 elsewhere)."""
+
+    saturated: jax.Array
+    along: jax.Array
+    ball: bool = eqx.field(static=True)
+    eta: jax.Array
+
+    def free(self, v):
+        if not self.ball:  # saturated (N, 3): per axis
+            return jnp.where(self.saturated, 0.0, v)
+        radial = jnp.sum(v * self.along, axis=-1, keepdims=True) * self.along
+        return jnp.where(self.saturated, v - radial, v)  # saturated (N, 1): per step
+
+
+def _active_set(params, U, Jt_nu):
+    """The `_ActiveSet` of U (N, 3) under `params.limits` (everything free without limits);
+    `Jt_nu` (N, 3) = J_kᵀν (for the ball's η)."""
+    N = U.shape[0]
+    if params.limits is None:
+        return _ActiveSet(saturated=jnp.zeros(U.shape, bool), along=jnp.zeros_like(U),
+                          ball=False, eta=jnp.zeros(N))
+    u_max = params.limits.u_max
+    if params.limits.norm == "box":
+        saturated = jnp.abs(U) >= u_max * (1 - 1e-9)
+        return _ActiveSet(saturated=saturated, along=jnp.where(saturated, jnp.sign(U), 0.0),
+                          ball=False, eta=jnp.zeros(N))
+    size = jnp.linalg.norm(U, axis=-1, keepdims=True)
+    saturated = size >= u_max * (1 - 1e-9)
+    r_k = params.dt * params.r_weight
+    eta = jnp.where(saturated[:, 0], jnp.linalg.norm(Jt_nu, axis=-1) / u_max - r_k, 0.0)
+    return _ActiveSet(saturated=saturated,
+                      along=jnp.where(saturated, U / jnp.maximum(size, 1e-300), 0.0),
+                      ball=True, eta=eta)
+
+
 def _multipliers(solver, params, model, U, chiefs):
-    """J (p, N·m) and the least-squares ν of r_k U + Jᵀν = 0 (exact at a KKT point)."""
+    """J (p, N·m), the least-squares ν of the free part of r_k U + Jᵀν = 0 (exact at a KKT
+    point) and the active set of the control limit (`_ActiveSet`; all free without one)."""
     J = solver.jacobian(params, model, U, chiefs)
     r_k = params.dt * params.r_weight
     nu = -small_linalg.solve(J @ J.T, J @ (r_k * U.reshape(-1)))
-    return J, nu
+    if params.limits is None:
+        return J, nu, _active_set(params, U, None)
+    # With a limit, ν solves the free rows only: P(r_k U + Jᵀν) = 0, P the free projection
+    # (which depends on U alone); then the ball's η from Jᵀν.
+    act = _active_set(params, U, jnp.zeros_like(U))
+    JP = jax.vmap(lambda row: act.free(row.reshape(U.shape)).reshape(-1))(J)
+    nu = -small_linalg.solve(JP @ JP.T, JP @ act.free(r_k * U).reshape(-1))
+    return J, nu, _active_set(params, U, (J.T @ nu).reshape(U.shape))
 
 
-def _kkt_adjoint(solver, params, model, U, J, nu, U_bar, chiefs, tol, max_iter):
-    """(a, b) with H a + Jᵀb = Ū, J a = 0: projected preconditioned CG (see module doc)."""
+def _kkt_adjoint(solver, params, model, U, J, nu, act, U_bar, chiefs, tol, max_iter):
+    """(a, b) with P(H a + Jᵀb) = PŪ, J a = 0, a = Pa: projected preconditioned CG on the
+    directions the optimum is free to move in (P = `act`'s projection, H with the ball's η on
+    saturated steps; see module doc)."""
     r_k = params.dt * params.r_weight
-    JJt = J @ J.T
     shape = U.shape
 
+    def P(v):
+        return act.free(v.reshape(shape)).reshape(-1)
+
+    JP = jax.vmap(P)(J)  # J P (P is symmetric)
+    JPJt = JP @ JP.T
+
     def project(v):
-        return v - J.T @ small_linalg.solve(JJt, J @ v)
+        v = P(v)
+        return v - JP.T @ small_linalg.solve(JPJt, JP @ v)
 
     def grad_nu_y(u):  # Jᵀν as a flat vector, the curvature part of ∇_U L
         _, pullback = jax.vjp(lambda uu: terminal_output(solver, params, model, uu, chiefs), u)
         return pullback(nu)[0].reshape(-1)
 
+    eta = jnp.repeat(act.eta, shape[-1])
+
     def hvp(v):
-        return r_k * v + jax.jvp(grad_nu_y, (U,), (v.reshape(shape),))[1]
+        return P(r_k * v + eta * v + jax.jvp(grad_nu_y, (U,), (v.reshape(shape),))[1])
 
     g = project(U_bar.reshape(-1))
     g_norm = jnp.linalg.norm(g)
@@ -118,18 +183,8 @@ def _kkt_adjoint(solver, params, model, U, J, nu, U_bar, chiefs, tol, max_iter):
     zero = jnp.zeros_like(g)
     init = (zero, zero, g, g / r_k, jnp.dot(g, g) / r_k, jnp.array(0))
     a, Ha, _, _, _, _ = jax.lax.while_loop(cond, body, init)
-    b = small_linalg.solve(JJt, J @ (U_bar.reshape(-1) - Ha))
+    b = small_linalg.solve(JPJt, JP @ (P(U_bar.reshape(-1)) - Ha))
     return a.reshape(shape), b
-
-
-def _bound_active(params, U):
-    """Whether a control limit is active anywhere in U (N, 3): the KKT conditions above are
-    then not the ones that hold (the active set's are not implemented yet), so the implicit
-    gradient is NaN rather than wrong."""
-    if params.limits is None:
-        return jnp.asarray(False)
-    size = jnp.abs(U) if params.limits.norm == "box" else jnp.linalg.norm(U, axis=-1)
-    return jnp.any(size >= params.limits.u_max * (1 - 1e-9))
 
 
 def _run(solver, guess, model, params, controls0):
@@ -159,18 +214,27 @@ def _implicit_bwd(solver, guess, adjoint, residuals, cotangents):
     U_bar_states, model_bar_states, params_bar_states = pull_states(states_bar)
     U_bar = U_bar + U_bar_states
     chiefs = solver.map_chiefs(params, model)
-    J, nu = _multipliers(solver, params, model, U, chiefs)
-    a, b = _kkt_adjoint(solver, params, model, U, J, nu, U_bar, chiefs, adjoint.cg_tol,
+    J, nu, act = _multipliers(solver, params, model, U, chiefs)
+    a, b = _kkt_adjoint(solver, params, model, U, J, nu, act, U_bar, chiefs, adjoint.cg_tol,
                         adjoint.cg_max_iter)
 
+    def controls_of(p):
+        """U with its saturated part following u_max(p) (the free part held)."""
+        if p.limits is None:
+            return U
+        return U + act.along * (p.limits.u_max - params.limits.u_max)
+
     def weighted_conditions(m, p):
-        """aᵀ(r_k U + Jᵀν) + bᵀ(Y_N − X*) at fixed U, ν, as a function of (model, p)."""
+        """aᵀ(r_k U + Jᵀν) + bᵀ(Y_N − X*) at fixed ν and free controls, as a function of
+        (model, p), less the direct term ŪᵀU(p) of the saturated controls."""
         r_k = p.dt * p.r_weight
-        Y, Ja = jax.jvp(lambda u: terminal_output(solver, p, m, u), (U,), (a,))
-        return r_k * jnp.vdot(a, U) + jnp.dot(nu, Ja) + jnp.dot(b, Y - target_state(p))
+        u = controls_of(p)
+        Y, Ja = jax.jvp(lambda uu: terminal_output(solver, p, m, uu), (u,), (a,))
+        return (r_k * jnp.vdot(a, u) + jnp.dot(nu, Ja) + jnp.dot(b, Y - target_state(p))
+                - jnp.vdot(U_bar, u))
 
     model_bar, params_bar = jax.grad(weighted_conditions, argnums=(0, 1))(model, params)
-    scale = jnp.where((status == Status.CONVERGED) & ~_bound_active(params, U), -1.0, jnp.nan)
+    scale = jnp.where(status == Status.CONVERGED, -1.0, jnp.nan)
     model_bar = jax.tree.map(lambda k, s: scale * k + s, model_bar, model_bar_states)
     params_bar = jax.tree.map(lambda k, s: scale * k + s, params_bar, params_bar_states)
     return model_bar, params_bar, jax.tree.map(jnp.zeros_like, controls0)

@@ -1,10 +1,10 @@
 """Command-line interface: `sff-jax` / `python -m sff_jax` (SPEC §9).
 
 Exit statuses (`EXIT_*`): 0 when every solve of the command converged; 3 when any ended
-`max_iterations`, `diverged` or `failed` (the output is still printed); 2 for bad input, which
-is refused before any compute with one line, `sff-jax: error: ...`, naming the key or flag and
-the rule. `--json` prints exactly one JSON document (RFC 8259) on stdout: NaN and ±infinity,
-which JSON cannot hold, are written as `null`.
+`max_iterations`, `diverged`, `failed` or `infeasible` (the output is still printed); 2 for bad
+input, which is refused before any compute with one line, `sff-jax: error: ...`, naming the key
+or flag and the rule. `--json` prints exactly one JSON document (RFC 8259) on stdout: NaN and
+±infinity, which JSON cannot hold, are written as `null`.
 """
 
 import argparse
@@ -28,7 +28,8 @@ EXIT_NOT_CONVERGED = 3
 """At least one solve ended `max_iterations`, `diverged` or `failed`."""
 
 EXIT_STATUSES = (f"exit status: {EXIT_OK} every solve converged; {EXIT_NOT_CONVERGED} a solve "
-                 f"did not converge (max_iterations, diverged, failed); {EXIT_BAD_INPUT} bad "
+                 f"did not converge (max_iterations, diverged, failed, infeasible); "
+                 f"{EXIT_BAD_INPUT} bad "
                  "input. --json writes NaN and infinity as null.")
 
 STATE_LABELS = ("x [km]", "xdot [km/s]", "y [km]", "ydot [km/s]", "z [km]", "zdot [km/s]")

@@ -134,7 +134,7 @@ def chunk_update(fmap: DiscreteMap, U, x0, dY, chiefs, dyn, dt, r_k, limits=None
     _, B = jax.lax.scan(back, W_N, (chiefs, states[:-1], U), reverse=True)  # (N, p, m, G)
     A_acc = (B[:, :, None] * B[:, None]).sum(axis=(0, 3))
     b_acc = (B * U[:, None]).sum(axis=(0, 2))
-    return closed_form_update_last(B, dY, r_k, A_acc, b_acc, limits)
+    return closed_form_update_last(B, dY, r_k, A_acc, b_acc, limits, U)
 
 
 def _to_chunks(x, size, chunk):

@@ -36,11 +36,15 @@ import jax.numpy as jnp
 from sff_jax._common.custom_types import Array
 from sff_jax._scenario.params import ControlLimits
 
-NEWTON_MAX_ITER = 60
+NEWTON_MAX_ITER = 30
 NEWTON_RTOL = 1e-13
 """|∇g|_∞ ≤ NEWTON_RTOL × (u_max Σ_k |B_k| row sums): the subproblem's terminal condition to
-rounding of the largest change the bounded controls can make."""
-_STEPS = 0.5 ** jnp.arange(10.0)
+rounding of the largest change the bounded controls can make. With the box the iteration also
+stops after a full Newton step that keeps the saturation pattern (g is quadratic on each
+pattern, so that step is exact); every norm stops after NEWTON_MAX_ITER steps."""
+_STEPS = {"box": 0.25 ** jnp.arange(5.0), "ball": 0.5 ** jnp.arange(10.0)}
+"""The line search's trial steps (all evaluated at once, elementwise): the box's piecewise
+quadratic g takes full steps near the optimum; the ball's curved projection needs finer ones."""
 
 
 class BoundedUpdate(eqx.Module):
@@ -63,36 +67,85 @@ def project(v, u_max, norm: str):
     return v * jnp.minimum(1.0, u_max / jnp.maximum(size, 1e-300))
 
 
-def _projection_jacobian_times(v, u_max, norm: str, w):
-    """D·w for D ∈ ∂P_𝒰(v), with v and w (N, m, ...)."""
+def _Bt(B, nu):
+    """B_kᵀν for every step: (N, m, ...) from B (N, p, m, ...) and ν (p, ...), as a broadcast
+    product and sum (XLA fuses it into one pass over B, in either layout)."""
+    return (B * nu[None, :, None]).sum(axis=1)
+
+
+def _BU(B, U):
+    """Σ_k B_kU_k (p, ...) from B (N, p, m, ...) and U (N, m, ...), fused the same way."""
+    return (B * U[:, None]).sum(axis=(0, 2))
+
+
+def _newton_matrix(B, v, u_max, norm: str, r_k):
+    """J = Σ_k B_k D_k B_kᵀ / r_k (p, p, ...), D_k ∈ ∂P_𝒰(v_k): box, D_k = diag(|v_k,i| <
+    u_max); ball, D_k = I inside and (u_max/|v_k|)(I − v̂v̂ᵀ) outside, so that
+    J = Σ_k c_k B_kB_kᵀ − Σ_k e_k w_kw_kᵀ with w_k = B_kv̂_k. One fused pass over B."""
     if norm == "box":
-        return jnp.where(jnp.abs(v) < u_max, w, 0.0)
-    size = jnp.maximum(jnp.linalg.norm(v, axis=1, keepdims=True), 1e-300)
-    v_hat = v / size
-    along = jnp.sum(w * v_hat, axis=1, keepdims=True)
-    return jnp.where(size <= u_max, w, (u_max / size) * (w - along * v_hat))
+        d = (jnp.abs(v) < u_max).astype(B.dtype)
+        return (B[:, :, None] * B[:, None] * d[:, None, None]).sum(axis=(0, 3)) / r_k
+    size = jnp.maximum(jnp.linalg.norm(v, axis=1), 1e-300)  # (N, ...)
+    outside = size > u_max
+    c = jnp.where(outside, u_max / size, 1.0)
+    e = jnp.where(outside, u_max / size, 0.0)
+    w = (B * (v / size[:, None])[:, None]).sum(axis=2)  # (N, p, ...)
+    BB = (B[:, :, None] * B[:, None] * c[:, None, None, None]).sum(axis=(0, 3))
+    return (BB - (w[:, :, None] * w[:, None] * e[:, None, None]).sum(axis=0)) / r_k
+
+
+def _same_pattern(v, w, u_max, norm: str):
+    """Whether v and w (N, m, ...) saturate the same axes (box)."""
+    del norm
+    return jnp.all((jnp.abs(v) >= u_max) == (jnp.abs(w) >= u_max), axis=(0, 1))
+
+
+def _value(nu, c, v, U, r_k):
+    """g(ν) from v = B_kᵀν/r_k and U = P(v): νᵀc + r_k Σ_k (½|U_k|² − v_kᵀU_k)."""
+    return (nu * c).sum(axis=0) + r_k * jnp.sum(0.5 * U**2 - v * U, axis=(0, 1))
 
 
 def _dual(nu, B, c, r_k, u_max, norm):
-    """g(ν), U(ν) and ∇g(ν) (see the module docstring)."""
-    v = jnp.einsum("kpm...,p...->km...", B, nu) / r_k
+    """g(ν), U(ν), ∇g(ν) = c − Σ_k B_kU_k(ν) and v (see the module docstring)."""
+    v = _Bt(B, nu) / r_k
     U = project(v, u_max, norm)
-    value = jnp.einsum("p...,p...->...", nu, c) + r_k * jnp.sum(0.5 * U**2 - v * U, axis=(0, 1))
-    grad = c - jnp.einsum("kpm...,km...->p...", B, U)
-    return value, U, grad, v
+    return _value(nu, c, v, U, r_k), U, c - _BU(B, U), v
 
 
 def _support(d, B, u_max, norm):
     """σ_S(d) = u_max Σ_k |B_kᵀd|_* (dual norm of 𝒰's): the largest dᵀΣB_kU_k over 𝒰."""
-    w = jnp.einsum("kpm...,p...->km...", B, d)
+    w = _Bt(B, d)
     per_step = jnp.abs(w).sum(axis=1) if norm == "box" else jnp.linalg.norm(w, axis=1)
     return u_max * per_step.sum(axis=0)
 
 
-def bounded_update(B, c, r_k, limits: ControlLimits, nu0) -> BoundedUpdate:
-    """Solve the bounded subproblem (module docstring) from the multiplier `nu0` (p, ...):
+def warm_multiplier(B, U, r_k, limits: ControlLimits):
+    """The multiplier that explains the current controls `U` (N, m, ...) on their unsaturated
+    entries, ν = argmin Σ_free |B_kᵀν/r_k − U_k|²: at a fixed point of the outer iteration it is
+    the bounded optimum's ν, so the Newton iteration starting there ends at once (the
+    unbounded multiplier is far from it once bounds are active)."""
+    u_max = limits.u_max
+    if limits.norm == "box":
+        free = (jnp.abs(U) < u_max * (1 - 1e-9)).astype(U.dtype)
+    else:
+        free = (jnp.linalg.norm(U, axis=1, keepdims=True) < u_max * (1 - 1e-9)).astype(U.dtype)
+        free = jnp.broadcast_to(free, U.shape)
+    M = (B[:, :, None] * B[:, None] * free[:, None, None]).sum(axis=(0, 3))
+    rhs = r_k * _BU(B, U * free)
+    p = B.shape[1]
+    eye = jnp.eye(p).reshape((p, p) + (1,) * (M.ndim - 2))
+    M = M + (1e-12 * jnp.trace(M, axis1=0, axis2=1) / p + 1e-300) * eye
+    return _solve(M, rhs)
+
+
+def bounded_update(B, c, r_k, limits: ControlLimits, *starts) -> BoundedUpdate:
+    """Solve the bounded subproblem (module docstring) from the best of the multipliers
+    `starts` (each (p, ...); the one with the largest dual value g, per scenario):
     `B` (N, p, m, ...) sensitivities, `c` (p, ...) the linearised terminal condition,
-    `r_k` (...) the control weight r·Δt, `limits.u_max` (...) km/s²."""
+    `r_k` (...) the control weight r·Δt, `limits.u_max` (...) km/s².
+
+    Per Newton iteration B is read three times (J, the step's B_kᵀd, ∇g at the new point):
+    the line search is elementwise, since v(ν + t·d) = v(ν) + t·B_kᵀd/r_k."""
     u_max, norm = limits.u_max, limits.norm
     p = B.shape[1]
     batch = c.shape[1:]
@@ -101,48 +154,62 @@ def bounded_update(B, c, r_k, limits: ControlLimits, nu0) -> BoundedUpdate:
     eye = jnp.eye(p).reshape((p, p) + (1,) * len(batch))
     # Regulariser: 1e-12 of the unbounded Hessian's mean eigenvalue (J is singular when
     # every control of some direction is saturated).
-    A_full = jnp.einsum("kpm...,kqm...->pq...", B, B) / r_k
-    mu = 1e-12 * jnp.trace(A_full, axis1=0, axis2=1) / p + 1e-300
+    mu = 1e-12 * (B**2).sum(axis=(0, 1, 2)) / (p * r_k) + 1e-300
 
     def done_of(grad):
         return jnp.all(jnp.abs(grad) <= tol, axis=0)
 
-    value0, U0, grad0, _ = _dual(nu0, B, c, r_k, u_max, norm)
+    value0, U0, grad0, v0 = _dual(starts[0], B, c, r_k, u_max, norm)
+    nu0 = starts[0]
+    for other in starts[1:]:
+        value1, U1, grad1, v1 = _dual(other, B, c, r_k, u_max, norm)
+        better = value1 > value0
+        nu0, value0, U0, grad0, v0 = (jnp.where(_expand(better, a), b, a) for a, b in (
+            (nu0, other), (value0, value1), (U0, U1), (grad0, grad1), (v0, v1)))
+
+    trial = _STEPS[norm]
+    steps = trial.reshape((-1,) + (1,) * len(batch))
 
     def running(carry):
-        i, _, _, _, _, done = carry
+        i, _, _, _, _, _, done = carry
         return jnp.any(~done) & (i < NEWTON_MAX_ITER)
 
     def body(carry):
-        i, nu, value, U, grad, done = carry
-        v = jnp.einsum("kpm...,p...->km...", B, nu) / r_k
-        # J = Σ_k B_k D_k B_kᵀ / r_k, from D_k applied to the p columns B_kᵀe_q.
-        DBt = jax.vmap(lambda w: _projection_jacobian_times(v, u_max, norm, w))(
-            jnp.moveaxis(B, 1, 0))  # (p, N, m, ...): D_k B_kᵀe_q
-        J = jnp.einsum("kpm...,qkm...->pq...", B, DBt) / r_k + mu * eye
+        i, nu, value, U, grad, v, done = carry
+        J = _newton_matrix(B, v, u_max, norm, r_k) + mu * eye
         step = _solve(J, grad)
-        trial_nu = nu[None] + _STEPS.reshape((-1,) + (1,) * nu.ndim) * step[None]
-        trials = jax.vmap(lambda n: _dual(n, B, c, r_k, u_max, norm)[:3])(trial_nu)
-        slope = jnp.einsum("p...,p...->...", grad, step)
-        ok = trials[0] >= value[None] + 1e-4 * _STEPS.reshape((-1,) + (1,) * len(batch)) * slope
-        # The largest step that passes (the smallest one if none does: progress or nothing).
+        dv = _Bt(B, step) / r_k
+        trial_v = v[None] + trial.reshape((-1,) + (1,) * v.ndim) * dv[None]
+        trial_nu = nu[None] + trial.reshape((-1,) + (1,) * nu.ndim) * step[None]
+        trial_U = jax.vmap(lambda tv: project(tv, u_max, norm))(trial_v)  # m: axis 1 of tv
+        trial_value = ((trial_nu * c[None]).sum(axis=1)
+                       + r_k * jnp.sum(0.5 * trial_U**2 - trial_v * trial_U, axis=(1, 2)))
+        slope = (grad * step).sum(axis=0)
+        ok = trial_value >= value[None] + 1e-4 * steps * slope
+        # The largest step that passes (Armijo); none passing: the iteration stops there.
         pick = jnp.argmax(ok, axis=0)
-        new_value, new_U, new_grad = (_pick(a, pick) for a in trials)
-        new_nu = _pick(trial_nu, pick)
         accept = jnp.any(ok, axis=0)
-        new = (new_nu, new_value, new_U, new_grad)
-        keep = (nu, value, U, grad)
+        new_nu, new_value, new_U, new_v = (_pick(a, pick) for a in
+                                           (trial_nu, trial_value, trial_U, trial_v))
+        new_grad = c - _BU(B, new_U)
+        new = (new_nu, new_value, new_U, new_grad, new_v)
+        keep = (nu, value, U, grad, v)
         frozen = done | ~accept
-        out = jax.tree.map(lambda n, o: jnp.where(_expand(frozen, n), o, n), new, keep)
-        nu, value, U, grad = out
-        return i + 1, nu, value, U, grad, done | done_of(grad) | ~accept
+        # Box: g is piecewise quadratic, so a full Newton step that leaves the saturation
+        # pattern as it was is the exact maximiser (to rounding); more steps would only chase
+        # rounding. (Not so for the ball, whose projection is curved: it runs to `tol`.)
+        exact = ((pick == 0) & accept & _same_pattern(v, new_v, u_max, norm)
+                 if norm == "box" else False)
+        nu, value, U, grad, v = jax.tree.map(
+            lambda n, o: jnp.where(_expand(frozen, n), o, n), new, keep)
+        return i + 1, nu, value, U, grad, v, done | done_of(grad) | ~accept | exact
 
-    init = (jnp.asarray(0), nu0, value0, U0, grad0, done_of(grad0))
-    i, nu, _, U, grad, _ = jax.lax.while_loop(running, body, init)
+    init = (jnp.asarray(0), nu0, value0, U0, grad0, v0, done_of(grad0))
+    i, nu, _, U, grad, _, _ = jax.lax.while_loop(running, body, init)
     converged = done_of(grad)
     size = jnp.linalg.norm(nu, axis=0)
     d = nu / jnp.maximum(size, 1e-300)
-    lhs = jnp.einsum("p...,p...->...", d, c)
+    lhs = (d * c).sum(axis=0)
     infeasible = ~converged & (lhs > _support(d, B, u_max, norm) * (1 + 1e-9))
     return BoundedUpdate(controls=U, multiplier=nu, converged=converged, infeasible=infeasible,
                          newton_iterations=i)

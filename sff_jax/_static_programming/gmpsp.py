@@ -164,7 +164,7 @@ def gmpsp_chunk_update(model: Model, method: str, U, states, dY, chiefs, dyn, dt
     _, B = jax.lax.scan(back, W_N, (U, states[1:], chiefs), reverse=True)  # (N, p, m, G)
     A_acc = (B[:, :, None] * B[:, None]).sum(axis=(0, 3))
     b_acc = (B * U[:, None]).sum(axis=(0, 2))
-    return closed_form_update_last(B, dY, r_k, A_acc, b_acc, limits)
+    return closed_form_update_last(B, dY, r_k, A_acc, b_acc, limits, U)
 
 
 def check_integrations(forward: str, backward: str,

@@ -142,7 +142,7 @@ def hill_chunk_update(fmap: DiscreteMap, U, x0, dY, chiefs, dyn, dt, r_k, limits
 
     init = _initial_carry(W_N, zero)
     (_, A_rows, b_rows), B = jax.lax.scan(back, init, (chiefs, xs, U_seq), reverse=True)
-    return _closed_form(B, A_rows, b_rows, dY, r_k, limits)
+    return _closed_form(B, A_rows, b_rows, dY, r_k, limits, U)
 
 
 def _initial_carry(W_N, zero):
@@ -163,7 +163,7 @@ def _accumulate(A, b, B_k, u):
     return A, b
 
 
-def _closed_form(B, A_rows, b_rows, dY, r_k, limits=None):
+def _closed_form(B, A_rows, b_rows, dY, r_k, limits=None, U=None):
     """Eq. MPSP_CNTRL from B (rows of three (N, G) arrays) and the accumulated lower triangle
     of A = Σ B_kB_kᵀ and b = Σ B_kU_k. **Returns:** U_new (N, 3, G), cond₁(A_λ) (G,),
     infeasible (G,). (Unbounded, B stays in rows: stacking it would copy the (N, p, 3, G)
@@ -174,7 +174,7 @@ def _closed_form(B, A_rows, b_rows, dY, r_k, limits=None):
     b_acc = jnp.stack(b_rows)
     if limits is not None:
         B_arr = jnp.stack([jnp.stack(B[r], axis=1) for r in range(p)], axis=1)  # (N, p, 3, G)
-        return closed_form_update_last(B_arr, dY, r_k, A_acc, b_acc, limits)
+        return closed_form_update_last(B_arr, dY, r_k, A_acc, b_acc, limits, U)
     nu, cond = multipliers_last(dY, r_k, A_acc, b_acc)
     U_new = [sum(B[r][a] * nu[r] for r in range(p)) / r_k for a in range(3)]
     return jnp.stack(U_new, axis=1), cond, jnp.zeros(cond.shape, dtype=bool)
@@ -229,4 +229,4 @@ def hill_gmpsp_chunk_update(model, method: str, U, states, dY, chiefs, dyn, dt, 
 
     init = (tuple(W_N[:, j] for j in range(n)), zero_col[:, None] * zero_col[None], zero_col)
     (_, A_acc, b_acc), B = jax.lax.scan(back, init, (U_seq, x_next, chiefs), reverse=True)
-    return closed_form_update_last(B, dY, r_k, A_acc, b_acc, limits)
+    return closed_form_update_last(B, dY, r_k, A_acc, b_acc, limits, U)

@@ -21,7 +21,7 @@ from sff_jax._common.custom_types import Array, Float
 from sff_jax._common.status import Status
 from sff_jax._scenario.params import ControlLimits
 from sff_jax._scenario.relative_orbit import separation_error_pct
-from sff_jax._static_programming.bounds import bounded_update
+from sff_jax._static_programming.bounds import bounded_update, warm_multiplier
 
 COND_LIMIT = 1e14
 """Condition number of A_λ beyond which the update is refused (status FAILED)."""
@@ -54,15 +54,17 @@ def closed_form_update(B: Float[Array, "N p m"], U: Float[Array, "N m"], dY: Flo
     A_acc = jnp.einsum("kpm,kqm->pq", B, B)
     b_lam = jnp.einsum("kpm,km->p", B, U)
     nu, cond = small_linalg.solve_and_cond1(-A_acc / r_k, dY - b_lam)
-    return _controls(B, dY, r_k, b_lam, nu, cond, limits)
+    return _controls(B, dY, r_k, b_lam, nu, cond, limits, U)
 
 
-def _controls(B, dY, r_k, b_acc, nu, cond, limits):
-    """U = R⁻¹Bᵀν (unbounded), or the bounded subproblem from ν; either layout."""
+def _controls(B, dY, r_k, b_acc, nu, cond, limits, U=None):
+    """U = R⁻¹Bᵀν (unbounded), or the bounded subproblem from the better of ν and the
+    multiplier of the current controls `U` (`bounds.warm_multiplier`); either layout."""
     if limits is None:
-        U = jnp.einsum("kpm...,p...->km...", B, nu) / r_k
-        return U, cond, jnp.zeros(cond.shape, dtype=bool)
-    sub = bounded_update(B, b_acc - dY, r_k, limits, nu)
+        U_new = jnp.einsum("kpm...,p...->km...", B, nu) / r_k
+        return U_new, cond, jnp.zeros(cond.shape, dtype=bool)
+    starts = (nu,) if U is None else (nu, warm_multiplier(B, U, r_k, limits))
+    sub = bounded_update(B, b_acc - dY, r_k, limits, *starts)
     return sub.controls, cond, sub.infeasible
 
 
@@ -74,15 +76,17 @@ def multipliers_last(dY, r_k, A_acc, b_acc):
     return jnp.moveaxis(nu, 0, -1), cond
 
 
-def closed_form_update_last(B, dY, r_k, A_acc, b_acc, limits: ControlLimits | None = None):
+def closed_form_update_last(B, dY, r_k, A_acc, b_acc, limits: ControlLimits | None = None,
+                            U=None):
     """The closed-form update (thesis eq. MPSP_CNTRL) from the accumulated sums, batch last;
     with `limits` (`u_max` (G,)), the bounded subproblem from the unbounded multiplier.
 
     `B` (N, p, m, G) sensitivities, `dY` (p, G), `r_k` (G,), `A_acc` (p, p, G) = Σ_k B_kB_kᵀ,
-    `b_acc` (p, G) = Σ_k B_kU_k. **Returns:** U_new (N, m, G), cond₁(A_λ) (G,), infeasible (G,).
+    `b_acc` (p, G) = Σ_k B_kU_k, `U` (N, m, G) the current controls (with limits: a warm
+    start). **Returns:** U_new (N, m, G), cond₁(A_λ) (G,), infeasible (G,).
     """
     nu, cond = multipliers_last(dY, r_k, A_acc, b_acc)
-    return _controls(B, dY, r_k, b_acc, nu, cond, limits)
+    return _controls(B, dY, r_k, b_acc, nu, cond, limits, U)
 
 
 class IterationResult(eqx.Module):
