@@ -94,9 +94,8 @@ def _newton_matrix(B, v, u_max, norm: str, r_k):
     return (BB - (w[:, :, None] * w[:, None] * e[:, None, None]).sum(axis=0)) / r_k
 
 
-def _same_pattern(v, w, u_max, norm: str):
-    """Whether v and w (N, m, ...) saturate the same axes (box)."""
-    del norm
+def _same_box_pattern(v, w, u_max):
+    """Whether v and w (N, m, ...) saturate the same axes (box limits)."""
     return jnp.all((jnp.abs(v) >= u_max) == (jnp.abs(w) >= u_max), axis=(0, 1))
 
 
@@ -198,7 +197,7 @@ def bounded_update(B, c, r_k, limits: ControlLimits, *starts) -> BoundedUpdate:
         # Box: g is piecewise quadratic, so a full Newton step that leaves the saturation
         # pattern as it was is the exact maximiser (to rounding); more steps would only chase
         # rounding. (Not so for the ball, whose projection is curved: it runs to `tol`.)
-        exact = ((pick == 0) & accept & _same_pattern(v, new_v, u_max, norm)
+        exact = ((pick == 0) & accept & _same_box_pattern(v, new_v, u_max)
                  if norm == "box" else False)
         nu, value, U, grad, v = jax.tree.map(
             lambda n, o: jnp.where(_expand(frozen, n), o, n), new, keep)
