@@ -5,11 +5,13 @@ and ball limits:
 
 1. the unbounded MPSP-RK4 optimum's peak |u| (per axis for the box, magnitude for the ball);
 2. the minimum feasible u_max, by a batched bisection: every scenario × norm is one row of a
-   vmapped bounded solve per round (one compiled program per norm), `infeasible` moving the
-   lower end up and `converged` the upper end down, 16 rounds from [0.05, 1] × peak;
+   vmapped bounded solve per round (one compiled program per norm), `converged` moving the
+   upper end down and any other status the lower end up (so the upper end is always a
+   solved u_max), 16 rounds from [0.05, 1] × peak;
 3. at u_max = 80 % of the peak and 1.2 × the minimum feasible: bounded MPSP-RK4's effort
    against IPOPT's optimum of the same bounded RK4 problem, max |u| / u_max, the truth-plant
-   terminal error of the controls, and the status just below the minimum (0.9 ×).
+   terminal error of the controls, and the status just below the minimum (0.9 ×) for
+   MPSP-RK4, MPSP-Euler, G-MPSP and IPOPT.
 
     python benchmarks/limits_acceptance.py [--rounds 16]
 """
@@ -37,11 +39,13 @@ def peak(U, norm):
     return float(np.abs(U).max() if norm == "box" else np.linalg.norm(U, axis=-1).max())
 
 
+SOLVE_MANY = jax.jit(jax.vmap(lambda q: sj.solve(q, sj.MPSP(), model="kepler", verify=False)))
+"""One vmapped bounded MPSP-RK4 solve (kepler model, no truth re-simulation), compiled once
+per norm and batch size."""
+
+
 def solve_batch(rows):
-    """One vmapped bounded MPSP-RK4 solve (kepler model, no truth re-simulation) of rows."""
-    stacked = jax.tree.map(lambda *v: jnp.stack(v), *[s.params() for s in rows])
-    return jax.jit(jax.vmap(lambda q: sj.solve(q, sj.MPSP(), model="kepler",
-                                               verify=False)))(stacked)
+    return SOLVE_MANY(jax.tree.map(lambda *v: jnp.stack(v), *[s.params() for s in rows]))
 
 
 def main():
@@ -60,9 +64,11 @@ def main():
             sols = solve_batch([s.replace(limits=sj.Limits(float(m), norm))
                                 for s, m in zip(cases, mid, strict=True)])
             status = np.asarray(sols.status)
-            infeasible = status == sj.Status.INFEASIBLE
-            lo, hi = np.where(infeasible, mid, lo), np.where(infeasible, hi, mid)
-            if np.any((status != sj.Status.CONVERGED) & ~infeasible):
+            # Only a converged solve moves the upper end: `hi` is always a u_max at which the
+            # bounded transfer was solved, an upper bound on the true minimum.
+            ok = status == sj.Status.CONVERGED
+            lo, hi = np.where(ok, lo, mid), np.where(ok, mid, hi)
+            if np.any(~ok & (status != sj.Status.INFEASIBLE)):
                 print("  (a bisection solve ended", [sj.Status(int(c)).label for c in status],
                       ")")
         print(f"\n[{norm}] bisection: {args.rounds} rounds, {time.perf_counter() - t0:.1f} s")
@@ -88,6 +94,15 @@ def main():
                       f"{int(sol.iterations):>3} {rel:>17.2e} {size.max() / u - 1:>14.2e} "
                       f"{float(sol.terminal_position_error):>14.2e} "
                       f"{100 * np.mean(size >= u * (1 - 1e-9)):>8.1f}")
+                if label == "0.9 min":
+                    others = {name: sj.solve(sc.params() if name != "ipopt" else sc, solver,
+                                             model="kepler", verify=False).status
+                              for name, solver in (("mpsp-euler", sj.MPSP(scheme="euler")),
+                                                   ("gmpsp", sj.GMPSP()),
+                                                   ("ipopt", sj.IPOPT()))}
+                    print(" " * 20, "other methods at 0.9 min:",
+                          ", ".join(f"{k} {sj.Status(int(v)).label}" for k, v in
+                                    others.items()))
 
 
 if __name__ == "__main__":

@@ -12,7 +12,7 @@ import pytest
 import sff_jax as sj
 from sff_jax._scenario.scenario import ScenarioError
 from sff_jax._scenario.toml_file import scenario_from_mapping, scenario_to_toml
-from sff_jax._static_programming.bounds import bounded_update, project
+from sff_jax._static_programming.bounds import bounded_update, project, warm_start
 
 
 def _limited(name, u_max, norm, **changes):
@@ -120,6 +120,27 @@ def test_bounded_subproblem_batch_last_equals_one_at_a_time():
             if not bool(one.infeasible):  # (an infeasible one's iterate runs off to infinity)
                 np.testing.assert_allclose(batch.controls[..., g], one.controls, rtol=1e-10,
                                            atol=1e-13)
+
+
+@pytest.mark.parametrize("norm", ["box", "ball"])
+def test_warm_start_from_the_optimum_ends_at_once_and_equals_the_cold_solve(norm):
+    """The outer iteration's fixed point: the warm start explains the optimum's controls, so
+    the Newton iteration takes at most one step (with the box, on the warm start's own matrix),
+    from a slightly moved target too, and lands where the cold start lands."""
+    B, c = _random_subproblem(3, batch=(2,))
+    r_k = jnp.array([1.0, 3.0])
+    nu0 = jnp.zeros((6, 2))
+    u_max = jnp.array([0.5, 0.6])
+    limits = sj.ControlLimits(u_max, norm)
+    cold = bounded_update(B, c, r_k, limits, nu0)
+    assert bool(jnp.all(cold.converged)) and int(cold.newton_iterations) >= 2
+    for target in (c, c * (1 + 1e-9)):
+        ref = bounded_update(B, target, r_k, limits, nu0)
+        warm = bounded_update(B, target, r_k, limits, nu0,
+                              warm=warm_start(B, cold.controls, r_k, limits))
+        assert bool(jnp.all(warm.converged)) and int(warm.newton_iterations) <= 1
+        np.testing.assert_allclose(warm.controls, ref.controls, rtol=0,
+                                   atol=1e-12 * float(u_max.max()))
 
 
 def test_unreachable_subproblem_is_proven_infeasible():

@@ -73,10 +73,19 @@ class ControlLimits(eqx.Module):
     def clip(self, u):
         """The admissible command nearest to `u` (3,) km/s²: each axis clipped (box), or `u`
         scaled back onto the sphere |u| = u_max (ball). A saturated thruster."""
-        if self.norm == "box":
-            return jnp.clip(u, -self.u_max, self.u_max)
-        size = jnp.linalg.norm(u)
-        return u * jnp.minimum(1.0, self.u_max / jnp.maximum(size, 1e-300))
+        return project_onto_limits(u, self.u_max, self.norm, axis=-1)
+
+
+def project_onto_limits(u, u_max, norm: str, axis: int):
+    """The projection onto the admissible set of the controls in `u` whose Hill components
+    lie along `axis`: each component clipped to ±u_max ("box"), or the vector scaled back onto
+    |u| = u_max where it is longer ("ball"). `u_max` has the shape of the axes after `axis`
+    (batch-last layouts: `u` (N, m, ...), axis 1, `u_max` (...); one command: `u` (3,),
+    axis -1, `u_max` a scalar)."""
+    if norm == "box":
+        return jnp.clip(u, -u_max, u_max)
+    size = jnp.linalg.norm(u, axis=axis, keepdims=True)
+    return u * jnp.minimum(1.0, u_max / jnp.maximum(size, 1e-300))
 
 
 class ScenarioParams(eqx.Module):

@@ -12,9 +12,12 @@ U_k(ν) = P_𝒰(B_kᵀν / r_k) (exact because the weight is isotropic, R_k = r
 concave dual function g(ν) = νᵀc + Σ_k r_k(½|U_k|² − v_kᵀU_k), v_k = B_kᵀν/r_k, has gradient
 ∇g = c − Σ_k B_k U_k(ν). The update solves ∇g = 0 by a semismooth Newton iteration:
 J = Σ_k B_k D_k B_kᵀ / r_k with D_k ∈ ∂P_𝒰(v_k) (box: the unsaturated axes; ball: I inside,
-(u_max/|v|)(I − v̂v̂ᵀ) outside), regularised, and a backtracking (Armijo) step on g chosen
-among ten halvings evaluated at once. It starts from the unbounded multiplier, so an update
-whose unbounded solution is admissible ends at once. At ∇g = 0, U_k = P_𝒰(B_kᵀν/r_k) with
+(u_max/|v|)(I − v̂v̂ᵀ) outside), regularised per component. The full step is taken when it
+halves the scaled residual |∇g|/tol; otherwise the largest of a few trial steps, evaluated at
+once, that passes Armijo on g. It starts from the better of the unbounded multiplier and the
+one that explains the current controls, so an update whose unbounded solution is admissible
+ends at once, and one at the outer iteration's fixed point after one Newton step (which takes
+up the outer iteration's last terminal error). At ∇g = 0, U_k = P_𝒰(B_kᵀν/r_k) with
 ΣB_kU_k = c: the KKT conditions of the bounded subproblem; at the fixed point of the outer
 iteration they are those of the bounded discrete problem.
 
@@ -34,7 +37,7 @@ import jax
 import jax.numpy as jnp
 
 from sff_jax._common.custom_types import Array
-from sff_jax._scenario.params import ControlLimits
+from sff_jax._scenario.params import ControlLimits, project_onto_limits
 
 NEWTON_MAX_ITER = 30
 NEWTON_RTOL = 1e-13
@@ -42,6 +45,9 @@ NEWTON_RTOL = 1e-13
 rounding of the largest change the bounded controls can make. With the box the iteration also
 stops after a full Newton step that keeps the saturation pattern (g is quadratic on each
 pattern, so that step is exact); every norm stops after NEWTON_MAX_ITER steps."""
+STALL_RTOL = 1e-14
+"""A Newton step that changes no control by more than STALL_RTOL × u_max (a few units of
+rounding) ends the iteration: the multiplier is then as exact as the controls can show."""
 _STEPS = {"box": 0.25 ** jnp.arange(5.0), "ball": 0.5 ** jnp.arange(10.0)}
 """The line search's trial steps (all evaluated at once, elementwise): the box's piecewise
 quadratic g takes full steps near the optimum; the ball's curved projection needs finer ones."""
@@ -61,10 +67,7 @@ class BoundedUpdate(eqx.Module):
 
 def project(v, u_max, norm: str):
     """P_𝒰(v) for v (N, m, ...) and u_max (...)."""
-    if norm == "box":
-        return jnp.clip(v, -u_max, u_max)
-    size = jnp.linalg.norm(v, axis=1, keepdims=True)
-    return v * jnp.minimum(1.0, u_max / jnp.maximum(size, 1e-300))
+    return project_onto_limits(v, u_max, norm, axis=1)
 
 
 def _Bt(B, nu):
@@ -118,28 +121,42 @@ def _support(d, B, u_max, norm):
     return u_max * per_step.sum(axis=0)
 
 
-def warm_multiplier(B, U, r_k, limits: ControlLimits):
+class WarmStart(eqx.Module):
+    """The multiplier that explains the current controls (`warm_start`), with Σ_free B_kB_kᵀ
+    (p, p, ...) of its least-squares fit and the free pattern (N, m, ...) it was fitted on."""
+
+    multiplier: Array
+    matrix: Array
+    free: Array
+
+
+def warm_start(B, U, r_k, limits: ControlLimits) -> WarmStart:
     """The multiplier that explains the current controls `U` (N, m, ...) on their unsaturated
     entries, ν = argmin Σ_free |B_kᵀν/r_k − U_k|²: at a fixed point of the outer iteration it is
     the bounded optimum's ν, so the Newton iteration starting there ends at once (the
-    unbounded multiplier is far from it once bounds are active)."""
+    unbounded multiplier is far from it once bounds are active). With the box, Σ_free B_kB_kᵀ
+    is also the Newton matrix r_k·J at that multiplier when its saturation pattern is U's, and
+    `bounded_update` then uses it instead of forming J again."""
     u_max = limits.u_max
     if limits.norm == "box":
-        free = (jnp.abs(U) < u_max * (1 - 1e-9)).astype(U.dtype)
+        free = jnp.abs(U) < u_max * (1 - 1e-9)
     else:
-        free = (jnp.linalg.norm(U, axis=1, keepdims=True) < u_max * (1 - 1e-9)).astype(U.dtype)
-        free = jnp.broadcast_to(free, U.shape)
-    M = (B[:, :, None] * B[:, None] * free[:, None, None]).sum(axis=(0, 3))
-    rhs = r_k * _BU(B, U * free)
+        free = jnp.broadcast_to(jnp.linalg.norm(U, axis=1, keepdims=True)
+                                < u_max * (1 - 1e-9), U.shape)
+    weight = free.astype(U.dtype)
+    M = (B[:, :, None] * B[:, None] * weight[:, None, None]).sum(axis=(0, 3))
+    rhs = r_k * _BU(B, U * weight)
     p = B.shape[1]
     eye = jnp.eye(p).reshape((p, p) + (1,) * (M.ndim - 2))
-    M = M + (1e-12 * jnp.trace(M, axis1=0, axis2=1) / p + 1e-300) * eye
-    return _solve(M, rhs)
+    ridge = (1e-12 * (B**2).sum(axis=(0, 2)) + 1e-300)[:, None] * eye
+    return WarmStart(multiplier=_solve(M + ridge, rhs), matrix=M, free=free)
 
 
-def bounded_update(B, c, r_k, limits: ControlLimits, *starts) -> BoundedUpdate:
+def bounded_update(B, c, r_k, limits: ControlLimits, *starts,
+                   warm: WarmStart | None = None) -> BoundedUpdate:
     """Solve the bounded subproblem (module docstring) from the best of the multipliers
-    `starts` (each (p, ...); the one with the largest dual value g, per scenario):
+    `starts` and `warm.multiplier` (each (p, ...); the one with the largest dual value g, per
+    scenario):
     `B` (N, p, m, ...) sensitivities, `c` (p, ...) the linearised terminal condition,
     `r_k` (...) the control weight r·Δt, `limits.u_max` (...) km/s².
 
@@ -151,13 +168,19 @@ def bounded_update(B, c, r_k, limits: ControlLimits, *starts) -> BoundedUpdate:
     scale = u_max * jnp.abs(B).sum(axis=(0, 2))  # (p, ...): largest |ΣB_kU_k| per component
     tol = NEWTON_RTOL * jnp.maximum(scale, 1e-300)
     eye = jnp.eye(p).reshape((p, p) + (1,) * len(batch))
-    # Regulariser: 1e-12 of the unbounded Hessian's mean eigenvalue (J is singular when
-    # every control of some direction is saturated).
-    mu = 1e-12 * (B**2).sum(axis=(0, 1, 2)) / (p * r_k) + 1e-300
+    # Regulariser (J is singular when every control of some direction is saturated): 1e-12 of
+    # the unbounded Hessian's diagonal, per component. The terminal components differ in unit
+    # and size by orders of magnitude (km against km/s), so one multiple of the identity would
+    # bias the small components' step; a diagonal in their own scale does not.
+    mu = 1e-12 * (B**2).sum(axis=(0, 2)) / r_k + 1e-300  # (p, ...)
+
+    def residual(grad):
+        return jnp.max(jnp.abs(grad) / tol, axis=0)
 
     def done_of(grad):
-        return jnp.all(jnp.abs(grad) <= tol, axis=0)
+        return residual(grad) <= 1.0
 
+    starts = starts + ((warm.multiplier,) if warm is not None else ())
     value0, U0, grad0, v0 = _dual(starts[0], B, c, r_k, u_max, norm)
     nu0 = starts[0]
     for other in starts[1:]:
@@ -165,6 +188,11 @@ def bounded_update(B, c, r_k, limits: ControlLimits, *starts) -> BoundedUpdate:
         better = value1 > value0
         nu0, value0, U0, grad0, v0 = (jnp.where(_expand(better, a), b, a) for a, b in (
             (nu0, other), (value0, value1), (U0, U1), (grad0, grad1), (v0, v1)))
+    # Box: the first Newton matrix is the warm start's when every scenario starts from it
+    # with its saturation pattern (at the outer fixed point, the usual case).
+    reuse = None
+    if warm is not None and norm == "box":
+        reuse = jnp.all(better) & jnp.all((jnp.abs(v0) < u_max) == warm.free)
 
     trial = _STEPS[norm]
     steps = trial.reshape((-1,) + (1,) * len(batch))
@@ -175,33 +203,61 @@ def bounded_update(B, c, r_k, limits: ControlLimits, *starts) -> BoundedUpdate:
 
     def body(carry):
         i, nu, value, U, grad, v, done = carry
-        J = _newton_matrix(B, v, u_max, norm, r_k) + mu * eye
-        step = _solve(J, grad)
+        if reuse is None:
+            J = _newton_matrix(B, v, u_max, norm, r_k)
+        else:  # the warm start's matrix where it is this iterate's (module docstring)
+            J = jax.lax.cond(reuse & (i == 0), lambda: warm.matrix / r_k,
+                             lambda: _newton_matrix(B, v, u_max, norm, r_k))
+        step = _solve(J + mu[:, None] * eye, grad)
         dv = _Bt(B, step) / r_k
-        trial_v = v[None] + trial.reshape((-1,) + (1,) * v.ndim) * dv[None]
-        trial_nu = nu[None] + trial.reshape((-1,) + (1,) * nu.ndim) * step[None]
-        trial_U = jax.vmap(lambda tv: project(tv, u_max, norm))(trial_v)  # m: axis 1 of tv
-        trial_value = ((trial_nu * c[None]).sum(axis=1)
-                       + r_k * jnp.sum(0.5 * trial_U**2 - trial_v * trial_U, axis=(1, 2)))
-        slope = (grad * step).sum(axis=0)
-        ok = trial_value >= value[None] + 1e-4 * steps * slope
-        # The largest step that passes (Armijo); none passing: the iteration stops there.
-        pick = jnp.argmax(ok, axis=0)
-        accept = jnp.any(ok, axis=0)
-        new_nu, new_value, new_U, new_v = (_pick(a, pick) for a in
-                                           (trial_nu, trial_value, trial_U, trial_v))
-        new_grad = c - _BU(B, new_U)
-        new = (new_nu, new_value, new_U, new_grad, new_v)
+        full_nu, full_v = nu + step, v + dv
+        full_U = project(full_v, u_max, norm)
+        full_grad = c - _BU(B, full_U)
+        # The full step is taken when it halves the scaled residual |∇g|/tol (the semismooth
+        # Newton's own merit; near the optimum the change in g is below the rounding of g
+        # itself, so a test on g alone accepts or refuses steps at random there). Otherwise
+        # the largest trial step that passes Armijo on g; none passing: the iteration stops
+        # there. The trials are evaluated only when some scenario needs them.
+        full = residual(full_grad) <= 0.5 * residual(grad)
+
+        def full_steps():
+            new = (full_nu, _value(full_nu, c, full_v, full_U, r_k), full_U, full_grad, full_v)
+            return new, jnp.zeros(full.shape, jnp.int32), full
+
+        def searched():
+            trial_v = v[None] + trial.reshape((-1,) + (1,) * v.ndim) * dv[None]
+            trial_nu = nu[None] + trial.reshape((-1,) + (1,) * nu.ndim) * step[None]
+            trial_U = jax.vmap(lambda tv: project(tv, u_max, norm))(trial_v)  # m: axis 1
+            trial_value = ((trial_nu * c[None]).sum(axis=1)
+                           + r_k * jnp.sum(0.5 * trial_U**2 - trial_v * trial_U, axis=(1, 2)))
+            slope = (grad * step).sum(axis=0)
+            ok = trial_value >= value[None] + 1e-4 * steps * slope
+            pick = jnp.where(full, 0, jnp.argmax(ok, axis=0)).astype(jnp.int32)
+            # The chosen step per scenario, applied afresh (an elementwise pass; cheaper than
+            # gathering the chosen trial out of the (T, N, m, ...) trial arrays).
+            chosen = trial[pick]
+            new_nu, new_v = nu + chosen * step, v + chosen * dv
+            new_U = project(new_v, u_max, norm)
+            new_value = (jax.nn.one_hot(pick, trial.shape[0], axis=0, dtype=value.dtype)
+                         * trial_value).sum(axis=0)
+            new_grad = jnp.where(full, full_grad, c - _BU(B, new_U))
+            return (new_nu, new_value, new_U, new_grad, new_v), pick, full | jnp.any(ok, axis=0)
+
+        new, pick, accept = jax.lax.cond(jnp.all(full), full_steps, searched)
         keep = (nu, value, U, grad, v)
         frozen = done | ~accept
         # Box: g is piecewise quadratic, so a full Newton step that leaves the saturation
         # pattern as it was is the exact maximiser (to rounding); more steps would only chase
         # rounding. (Not so for the ball, whose projection is curved: it runs to `tol`.)
-        exact = ((pick == 0) & accept & _same_box_pattern(v, new_v, u_max)
+        exact = ((pick == 0) & accept & _same_box_pattern(v, new[4], u_max)
                  if norm == "box" else False)
+        # Either norm: an accepted step that moved no control by more than rounding of u_max
+        # leaves nothing for further steps to do but chase rounding.
+        stalled = accept & (jnp.max(jnp.abs(new[2] - U), axis=(0, 1)) <= STALL_RTOL * u_max)
         nu, value, U, grad, v = jax.tree.map(
             lambda n, o: jnp.where(_expand(frozen, n), o, n), new, keep)
-        return i + 1, nu, value, U, grad, v, done | done_of(grad) | ~accept | exact
+        return (i + 1, nu, value, U, grad, v,
+                done | done_of(grad) | ~accept | exact | stalled)
 
     init = (jnp.asarray(0), nu0, value0, U0, grad0, v0, done_of(grad0))
     i, nu, _, U, grad, _, _ = jax.lax.while_loop(running, body, init)
@@ -209,7 +265,10 @@ def bounded_update(B, c, r_k, limits: ControlLimits, *starts) -> BoundedUpdate:
     size = jnp.linalg.norm(nu, axis=0)
     d = nu / jnp.maximum(size, 1e-300)
     lhs = (d * c).sum(axis=0)
-    infeasible = ~converged & (lhs > _support(d, B, u_max, norm) * (1 + 1e-9))
+    # The certificate is looked for only where the iteration did not converge.
+    infeasible = jax.lax.cond(
+        jnp.all(converged), lambda: jnp.zeros(converged.shape, bool),
+        lambda: ~converged & (lhs > _support(d, B, u_max, norm) * (1 + 1e-9)))
     return BoundedUpdate(controls=U, multiplier=nu, converged=converged, infeasible=infeasible,
                          newton_iterations=i)
 
@@ -217,13 +276,6 @@ def bounded_update(B, c, r_k, limits: ControlLimits, *starts) -> BoundedUpdate:
 def _expand(flag, like):
     """`flag` (...) broadcast against `like` (leading axes, then the same trailing batch)."""
     return flag.reshape((1,) * (like.ndim - flag.ndim) + flag.shape)
-
-
-def _pick(a, index):
-    """a[index[b], ..., b] for a (T, ..., *batch) and index (*batch)."""
-    batch_ndim = index.ndim
-    idx = index.reshape((1,) + (1,) * (a.ndim - 1 - batch_ndim) + index.shape)
-    return jnp.take_along_axis(a, jnp.broadcast_to(idx, (1,) + a.shape[1:]), axis=0)[0]
 
 
 def _solve(J, rhs):

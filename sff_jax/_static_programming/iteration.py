@@ -21,7 +21,7 @@ from sff_jax._common.custom_types import Array, Float
 from sff_jax._common.status import Status
 from sff_jax._scenario.params import ControlLimits
 from sff_jax._scenario.relative_orbit import separation_error_pct
-from sff_jax._static_programming.bounds import bounded_update, warm_multiplier
+from sff_jax._static_programming.bounds import bounded_update, warm_start
 
 COND_LIMIT = 1e14
 """Condition number of A_λ beyond which the update is refused (status FAILED)."""
@@ -59,12 +59,12 @@ def closed_form_update(B: Float[Array, "N p m"], U: Float[Array, "N m"], dY: Flo
 
 def _controls(B, dY, r_k, b_acc, nu, cond, limits, U=None):
     """U = R⁻¹Bᵀν (unbounded), or the bounded subproblem from the better of ν and the
-    multiplier of the current controls `U` (`bounds.warm_multiplier`); either layout."""
+    multiplier of the current controls `U` (`bounds.warm_start`); either layout."""
     if limits is None:
         U_new = jnp.einsum("kpm...,p...->km...", B, nu) / r_k
         return U_new, cond, jnp.zeros(cond.shape, dtype=bool)
-    starts = (nu,) if U is None else (nu, warm_multiplier(B, U, r_k, limits))
-    sub = bounded_update(B, b_acc - dY, r_k, limits, *starts)
+    warm = None if U is None else warm_start(B, U, r_k, limits)
+    sub = bounded_update(B, b_acc - dY, r_k, limits, nu, warm=warm)
     return sub.controls, cond, sub.infeasible
 
 
