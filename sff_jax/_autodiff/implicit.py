@@ -46,6 +46,7 @@ import jax.numpy as jnp
 
 from sff_jax._common import small_linalg as small_linalg
 from sff_jax._common.status import Status
+from sff_jax._scenario.params import saturated
 from sff_jax._scenario.relative_orbit import target_state
 
 
@@ -108,16 +109,15 @@ def _active_set(params, U, Jt_nu):
         return _ActiveSet(saturated=jnp.zeros(U.shape, bool), along=jnp.zeros_like(U),
                           ball=False, eta=jnp.zeros(N))
     u_max = params.limits.u_max
+    on_limit = saturated(U, u_max, params.limits.norm, axis=-1)
     if params.limits.norm == "box":
-        saturated = jnp.abs(U) >= u_max * (1 - 1e-9)
-        return _ActiveSet(saturated=saturated, along=jnp.where(saturated, jnp.sign(U), 0.0),
+        return _ActiveSet(saturated=on_limit, along=jnp.where(on_limit, jnp.sign(U), 0.0),
                           ball=False, eta=jnp.zeros(N))
     size = jnp.linalg.norm(U, axis=-1, keepdims=True)
-    saturated = size >= u_max * (1 - 1e-9)
     r_k = params.dt * params.r_weight
-    eta = jnp.where(saturated[:, 0], jnp.linalg.norm(Jt_nu, axis=-1) / u_max - r_k, 0.0)
-    return _ActiveSet(saturated=saturated,
-                      along=jnp.where(saturated, U / jnp.maximum(size, 1e-300), 0.0),
+    eta = jnp.where(on_limit[:, 0], jnp.linalg.norm(Jt_nu, axis=-1) / u_max - r_k, 0.0)
+    return _ActiveSet(saturated=on_limit,
+                      along=jnp.where(on_limit, U / jnp.maximum(size, 1e-300), 0.0),
                       ball=True, eta=eta)
 
 

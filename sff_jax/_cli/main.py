@@ -25,7 +25,7 @@ EXIT_OK = 0
 EXIT_BAD_INPUT = 2
 """Bad input, refused before any compute."""
 EXIT_NOT_CONVERGED = 3
-"""At least one solve ended `max_iterations`, `diverged` or `failed`."""
+"""At least one solve ended `max_iterations`, `diverged`, `failed` or `infeasible`."""
 
 EXIT_STATUSES = (f"exit status: {EXIT_OK} every solve converged; {EXIT_NOT_CONVERGED} a solve "
                  f"did not converge (max_iterations, diverged, failed, infeasible); "

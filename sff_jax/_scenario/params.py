@@ -76,6 +76,18 @@ class ControlLimits(eqx.Module):
         return project_onto_limits(u, self.u_max, self.norm, axis=-1)
 
 
+SATURATION_RTOL = 1e-9
+"""A control counts as on its limit (active) when |u_i| (box) or |u| (ball) ≥ u_max·(1 − this)."""
+
+
+def saturated(u, u_max, norm: str, axis: int):
+    """Where the controls in `u` sit on their limit (`SATURATION_RTOL`): box, per component
+    (the shape of `u`); ball, per vector (the shape of `u` with `axis` kept as size 1). Shapes
+    as in `project_onto_limits`."""
+    size = jnp.abs(u) if norm == "box" else jnp.linalg.norm(u, axis=axis, keepdims=True)
+    return size >= u_max * (1 - SATURATION_RTOL)
+
+
 def project_onto_limits(u, u_max, norm: str, axis: int):
     """The projection onto the admissible set of the controls in `u` whose Hill components
     lie along `axis`: each component clipped to ±u_max ("box"), or the vector scaled back onto

@@ -37,7 +37,7 @@ import jax
 import jax.numpy as jnp
 
 from sff_jax._common.custom_types import Array
-from sff_jax._scenario.params import ControlLimits, project_onto_limits
+from sff_jax._scenario.params import ControlLimits, project_onto_limits, saturated
 
 NEWTON_MAX_ITER = 30
 NEWTON_RTOL = 1e-13
@@ -137,12 +137,7 @@ def warm_start(B, U, r_k, limits: ControlLimits) -> WarmStart:
     unbounded multiplier is far from it once bounds are active). With the box, Σ_free B_kB_kᵀ
     is also the Newton matrix r_k·J at that multiplier when its saturation pattern is U's, and
     `bounded_update` then uses it instead of forming J again."""
-    u_max = limits.u_max
-    if limits.norm == "box":
-        free = jnp.abs(U) < u_max * (1 - 1e-9)
-    else:
-        free = jnp.broadcast_to(jnp.linalg.norm(U, axis=1, keepdims=True)
-                                < u_max * (1 - 1e-9), U.shape)
+    free = jnp.broadcast_to(~saturated(U, limits.u_max, limits.norm, axis=1), U.shape)
     weight = free.astype(U.dtype)
     M = (B[:, :, None] * B[:, None] * weight[:, None, None]).sum(axis=(0, 3))
     rhs = r_k * _BU(B, U * weight)
@@ -228,8 +223,8 @@ def bounded_update(B, c, r_k, limits: ControlLimits, *starts,
             trial_v = v[None] + trial.reshape((-1,) + (1,) * v.ndim) * dv[None]
             trial_nu = nu[None] + trial.reshape((-1,) + (1,) * nu.ndim) * step[None]
             trial_U = jax.vmap(lambda tv: project(tv, u_max, norm))(trial_v)  # m: axis 1
-            trial_value = ((trial_nu * c[None]).sum(axis=1)
-                           + r_k * jnp.sum(0.5 * trial_U**2 - trial_v * trial_U, axis=(1, 2)))
+            trial_value = jax.vmap(lambda n, tv, tu: _value(n, c, tv, tu, r_k))(
+                trial_nu, trial_v, trial_U)
             slope = (grad * step).sum(axis=0)
             ok = trial_value >= value[None] + 1e-4 * steps * slope
             pick = jnp.where(full, 0, jnp.argmax(ok, axis=0)).astype(jnp.int32)
