@@ -17,6 +17,12 @@ the arithmetic the same. `tests/test_compile_options.py` checks, in a subprocess
 shipped flags alone, that solves agree with level 0 to rounding. Set
 `SFF_JAX_TEST_SHIPPED_XLA=1` to run the whole suite with the shipped flags instead.
 
+Level 0 is a bad trade for the few tests whose time is spent running rather than compiling:
+an infinite-time SDRE, which re-solves a CARE every step, runs ~13x slower at level 0 (the
+thesis-sdre-inf closed loop: 6.6 s against 0.5 s) for a compile only ~1.5x faster. Those tests
+compile their solves with `shipped_jit` (JAX's `compiler_options` for that one program: XLA's
+default level 3, what users run), and the rest of the suite keeps level 0.
+
 Tests marked `slow` (over a minute each here) and the notebooks start first, shared between the
 workers: with `--dist worksteal` the workers then end on short tests and finish together,
 instead of one idling while the other runs a long test that happened to be collected last.
@@ -40,6 +46,15 @@ import jax  # noqa: E402  (after the cache directory is in the environment)
 import pytest  # noqa: E402
 
 import sff_jax  # noqa: E402, F401  (enables jax_enable_x64)
+
+SHIPPED_OPTIMISATION = {"xla_backend_optimization_level": 3}
+"""XLA's own default backend optimisation level: what a user's `sff_jax` compiles with."""
+
+
+def shipped_jit(fn, **jit_options):
+    """`jax.jit(fn, **jit_options)` compiled at the shipped optimisation level, not the suite's
+    level 0 (for run-bound tests: module doc)."""
+    return jax.jit(fn, compiler_options=SHIPPED_OPTIMISATION, **jit_options)
 
 
 @pytest.fixture(autouse=True, scope="session")

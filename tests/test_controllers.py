@@ -9,6 +9,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 import scipy.linalg as sla
+from conftest import shipped_jit
 
 import sff_jax as sj
 from sff_jax._control.finite_sdre import finite_sdre
@@ -212,12 +213,13 @@ def test_sdre_settling_time_grows_with_r_in_one_vmapped_call():
     rs = [1e8, 1e9, 1e10, 1e11]
     batch = jax.tree.map(lambda *v: jnp.stack(v), *[base.replace(r_weight=r).params()
                                                     for r in rs])
-    sols = jax.vmap(lambda q: sj.solve(q, sj.SDRE(), model="kepler"))(batch)
+    solve = shipped_jit(lambda q: sj.solve(q, sj.SDRE(), model="kepler"))  # run-bound
+    sols = jax.vmap(solve)(batch)
     settle = np.asarray(sols.info["settling_time_s"])
     assert np.all(np.isfinite(settle))
     assert np.all(np.diff(settle) > 0)
     assert np.all(np.diff(np.asarray(sols.delta_v)) < 0)  # and the effort falls
-    single = sj.solve(base.replace(r_weight=1e10).params(), sj.SDRE(), model="kepler")
+    single = solve(base.replace(r_weight=1e10).params())
     assert float(single.info["settling_time_s"]) == settle[2]
 
 
@@ -313,6 +315,8 @@ def test_batch_of_scenarios_equals_single_solves(method):
 
     def fn(q, model):
         return sj.solve(q, solver, model=model)
+    if method == "sdre":  # run-bound: a CARE every step (tests/conftest.py)
+        fn = shipped_jit(fn, static_argnames="model")
     params = [s.params() for s in scenarios]
     batch = jax.tree.map(lambda *v: jnp.stack(v), *params)
     sols = jax.vmap(lambda q: fn(q, model="kepler"))(batch)

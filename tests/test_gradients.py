@@ -15,10 +15,10 @@ from sff_jax._cli.main import main
 from sff_jax._scenario.keys import base_value
 
 KEYS = tuple(k for k in sj.SCENARIO_KEYS
-             if k not in ("transfer.dt_s", "weights.q", "weights.r", "limits.u_max_km_s2"))
-"""Every parameter of the issue but the weight: chief a, e, i, (Ω, ω,) ν₀; both relative
-orbits; t_f; μ; J2 (t_f covers Δt at fixed N; q only shapes the LQR guess; these scenarios
-have no control limit)."""
+             if k not in ("transfer.dt_s", "weights.q", "limits.u_max_km_s2"))
+"""Every parameter of the issue: chief a, e, i, (Ω, ω,) ν₀; both relative orbits; t_f; μ; J2;
+and the control weight r (t_f covers Δt at fixed N; q only shapes the LQR guess; these
+scenarios have no control limit)."""
 
 
 def _own(e: float, a_km: float, rho_f: float, theta_f: float) -> sj.Scenario:
@@ -49,24 +49,24 @@ def test_implicit_gradients_match_finite_differences(group):
     xs = jnp.array([[base_value(s, k) for k in KEYS] for s in scenarios])
     grads = jax.jit(jax.vmap(jax.grad(f)))(xs, bases)
     values = jax.jit(jax.vmap(f, in_axes=(0, None)))  # one compile for every scenario
+    r = KEYS.index("weights.r")
+    others = np.array([i for i in range(len(KEYS)) if i != r])
     for j, scenario in enumerate(scenarios):
         base_j = jax.tree.map(lambda leaf, j=j: leaf[j], bases)
-        check = sj.check_gradient(None, xs[j], grads[j],
-                                  evaluate=lambda pts, b=base_j: values(pts, b))
-        worst = int(np.argmax(check.relative_error))
+
+        def evaluate(points, j=j, b=base_j):  # r held at its value
+            full = jnp.broadcast_to(xs[j], (points.shape[0], len(KEYS)))
+            return values(full.at[:, others].set(points), b)
+        check = sj.check_gradient(None, xs[j, others], grads[j, others], evaluate=evaluate)
+        worst = int(others[np.argmax(check.relative_error)])
         assert check.max_relative_error <= 1e-5, (scenario.name, KEYS[worst], check)
         # the in-plane derivatives are not all trivially zero: most keys move the effort
         assert np.sum(np.abs(check.gradient) > 0) >= 15
-    # R = r·I: the minimum-norm optimum does not depend on the scale r, so its derivative is
-    # zero (a finite difference sees only the guess-dependent rounding of the converged
-    # solve, ~1e-13 of the effort); the implicit one is zero to rounding.
-    build_r = sj.params_with(scenarios[0], ("weights.r",))
-    f_r = _effort(sj.MPSP(), group, build_r)
-    for j, scenario in enumerate(scenarios):
-        base_j = jax.tree.map(lambda leaf, j=j: leaf[j], bases)
-        r = jnp.array([scenario.r_weight])
-        g_r = jax.jit(jax.grad(f_r))(r, base_j)
-        assert abs(float(g_r[0])) * scenario.r_weight <= 1e-12 * float(f_r(r, base_j))
+        # R = r·I: the minimum-norm optimum does not depend on the scale r, so its derivative
+        # is zero (a finite difference sees only the guess-dependent rounding of the converged
+        # solve, ~1e-13 of the effort, too close to the check's floor to be checked there);
+        # the implicit one is zero to rounding.
+        assert abs(float(grads[j, r])) * scenario.r_weight <= 1e-12 * check.value
 
 
 @pytest.mark.slow
@@ -80,6 +80,25 @@ def test_euler_map_and_gmpsp_gradients_match_finite_differences():
         f = _effort(solver, "kepler", sj.params_with(scenario, keys[:n_keys]))
         check = sj.check_gradient(lambda x, f=f: f(x, base), x[:n_keys])
         assert check.max_relative_error <= 1e-5, (solver, check)
+
+
+def test_gradient_of_the_state_history_matches_finite_differences():
+    """A function of the solve's states, not of its controls alone: the implicit derivative
+    pulls the states' cotangent back through the forward map as well (an effort-only function
+    skips that pass, `implicit.py`)."""
+    scenario = sj.PRESETS["thesis-mpsp-ecc"].replace(tf_s=600.0)
+    keys = ("chief.e", "deputy.initial.rho_km", "deputy.final.rho_km")
+    build = sj.params_with(scenario, keys)
+    x = jnp.array([base_value(scenario, k) for k in keys])
+
+    def mid_course_radius(x):
+        sol = sj.solve(build(x), sj.MPSP(), model="kepler", verify=False)
+        mid = sol.states[scenario.n_steps // 2]
+        return jnp.sqrt(mid[0] ** 2 + mid[2] ** 2 + mid[4] ** 2)  # km
+
+    check = sj.check_gradient(mid_course_radius, x)
+    assert check.max_relative_error <= 1e-5, check
+    assert np.all(np.abs(check.gradient) > 0)
 
 
 @pytest.mark.slow

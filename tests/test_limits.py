@@ -3,11 +3,13 @@ optimality conditions and against IPOPT on the same bounded problem, and honest 
 statuses."""
 
 import dataclasses
+import functools
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from conftest import shipped_jit
 
 import sff_jax as sj
 from sff_jax._scenario.scenario import ScenarioError
@@ -268,8 +270,10 @@ def test_lqr_and_sdre_fly_saturated_commands(unbounded_ecc):
     for norm in ("box", "ball"):
         s = base.replace(limits=sj.Limits(0.8 * peaks[norm], norm))
         for solver in (sj.LQR(), sj.SDRE()):
-            free = sj.solve(base.params(), solver, model="kepler")
-            clipped = sj.solve(s.params(), solver, model="kepler")
+            solve = functools.partial(sj.solve, solver=solver, model="kepler")
+            if isinstance(solver, sj.SDRE):  # run-bound: a CARE every step (conftest.py)
+                solve = shipped_jit(solve)
+            free, clipped = solve(base.params()), solve(s.params())
             U = np.asarray(clipped.controls)
             size = np.abs(U) if norm == "box" else np.linalg.norm(U, axis=1)
             assert size.max() <= s.limits.u_max_km_s2 * (1 + 1e-12)

@@ -9,6 +9,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import shipped_jit
 
 import sff_jax as sj
 from sff_jax.experiments import PUBLISHED, THESIS, Published
@@ -26,6 +27,8 @@ def _params(name):
 
 @cache
 def _solve(name, solver, model=None):
+    if isinstance(solver, sj.SDRE):  # run-bound: a CARE every step (tests/conftest.py)
+        return shipped_jit(lambda q: sj.solve(q, solver, model=model))(_params(name))
     return sj.solve(_params(name), solver, model=model)
 
 

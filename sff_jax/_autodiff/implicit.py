@@ -43,6 +43,7 @@ import functools
 import equinox as eqx
 import jax
 import jax.numpy as jnp
+from jax.custom_derivatives import CustomVJPPrimal, SymbolicZero
 
 from sff_jax._common import small_linalg as small_linalg
 from sff_jax._common.status import Status
@@ -201,7 +202,14 @@ def implicit_run(solver, guess: str, adjoint: ImplicitAdjoint, model, params, co
     return _run(solver, guess, model, params, controls0)
 
 
+def _primal_values(tree):
+    """The values of `custom_vjp`'s `CustomVJPPrimal` leaves (`symbolic_zeros=True`)."""
+    return jax.tree.map(lambda leaf: leaf.value, tree,
+                        is_leaf=lambda x: isinstance(x, CustomVJPPrimal))
+
+
 def _implicit_fwd(solver, guess, adjoint, model, params, controls0):
+    model, params, controls0 = _primal_values((model, params, controls0))
     out = _run(solver, guess, model, params, controls0)
     return out, (model, params, out[0], out[2], controls0)
 
@@ -209,10 +217,18 @@ def _implicit_fwd(solver, guess, adjoint, model, params, controls0):
 def _implicit_bwd(solver, guess, adjoint, residuals, cotangents):
     model, params, U, status, controls0 = residuals
     U_bar, states_bar = cotangents[0], cotangents[1]
-    # The states are the solver's forward map under U: pull their cotangent back first.
-    _, pull_states = jax.vjp(lambda u, m, p: solver.forward_states(p, m, u), U, model, params)
-    U_bar_states, model_bar_states, params_bar_states = pull_states(states_bar)
-    U_bar = U_bar + U_bar_states
+    if isinstance(U_bar, SymbolicZero):
+        U_bar = jnp.zeros_like(U)
+    # The states are the solver's forward map under U: pull their cotangent back first (a
+    # function of the controls alone, the effort say, leaves it a symbolic zero: no pass).
+    if isinstance(states_bar, SymbolicZero):
+        model_bar_states = jax.tree.map(jnp.zeros_like, model)
+        params_bar_states = jax.tree.map(jnp.zeros_like, params)
+    else:
+        _, pull_states = jax.vjp(lambda u, m, p: solver.forward_states(p, m, u), U, model,
+                                 params)
+        U_bar_states, model_bar_states, params_bar_states = pull_states(states_bar)
+        U_bar = U_bar + U_bar_states
     chiefs = solver.map_chiefs(params, model)
     J, nu, act = _multipliers(solver, params, model, U, chiefs)
     a, b = _kkt_adjoint(solver, params, model, U, J, nu, act, U_bar, chiefs, adjoint.cg_tol,
@@ -240,7 +256,7 @@ def _implicit_bwd(solver, guess, adjoint, residuals, cotangents):
     return model_bar, params_bar, jax.tree.map(jnp.zeros_like, controls0)
 
 
-implicit_run.defvjp(_implicit_fwd, _implicit_bwd)
+implicit_run.defvjp(_implicit_fwd, _implicit_bwd, symbolic_zeros=True)
 
 
 def unrolled_run(solver, guess: str, adjoint: UnrolledAdjoint, model, params, controls0):
