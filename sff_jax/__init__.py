@@ -99,8 +99,7 @@ from sff_jax._solve.solvers import SDRE as SDRE
 from sff_jax._solve.solvers import AbstractSolver as AbstractSolver
 from sff_jax._solve.solvers import FiniteSDRE as FiniteSDRE
 from sff_jax._solve.solvers import solve as solve
-
-__version__ = "0.1.0"
+from sff_jax._version import __version__ as __version__
 
 __all__ = [
     # solving

@@ -18,6 +18,16 @@ def _run(capsys, *argv):
     return status, out, err
 
 
+def test_version_is_the_package_version(capsys):
+    from importlib.metadata import version
+
+    with pytest.raises(SystemExit) as done:
+        main(["--version"])
+    assert done.value.code == 0
+    assert capsys.readouterr().out.strip() == f"sff-jax {sj.__version__}"
+    assert version("sff_jax") == sj.__version__  # one source: the metadata reads it
+
+
 def test_scenarios_json_lists_every_preset(capsys):
     status, out, _ = _run(capsys, "scenarios", "--json")
     assert status == 0

@@ -19,6 +19,7 @@ from sff_jax._runtime.resources import ResourceError, check_solve_fits
 from sff_jax._scenario.presets import DEFAULT_SCENARIO, PRESETS, get_scenario
 from sff_jax._scenario.scenario import Scenario, ScenarioError
 from sff_jax._scenario.toml_file import load_scenario
+from sff_jax._version import __version__
 
 EXIT_OK = 0
 """Every solve converged (or the command solves nothing)."""
@@ -564,6 +565,7 @@ def build_parser() -> argparse.ArgumentParser:
     """The `sff-jax` argument parser."""
     parser = _Parser(prog="sff-jax", description="Differentiable satellite formation-flying "
                      "trajectory optimisation in JAX.", epilog=EXIT_STATUSES)
+    parser.add_argument("--version", action="version", version=f"sff-jax {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
     sub.required = True
 
