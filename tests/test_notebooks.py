@@ -36,9 +36,11 @@ runs by default (64 scenarios in 04, 6 draws in 06) cost minutes here and check 
 @pytest.mark.skipif(os.environ.get("SFF_JAX_SKIP_NOTEBOOKS") == "1",
                     reason="SFF_JAX_SKIP_NOTEBOOKS=1")
 @pytest.mark.parametrize("path", NOTEBOOKS, ids=[p.stem for p in NOTEBOOKS])
-def test_notebook_executes(path, monkeypatch):
+def test_notebook_executes(path, monkeypatch, tmp_path):
     for name, value in KERNEL_ENV.get(path.stem, {}).items():
         monkeypatch.setenv(name, value)  # the kernel inherits the environment
+    # the sweep directories 04 and 06 make with `tempfile.mkdtemp` go where pytest cleans up
+    monkeypatch.setenv("TMPDIR", str(tmp_path))
     nb = nbformat.read(path, as_version=4)
     client = NotebookClient(nb, timeout=900, kernel_name="python3",
                             resources={"metadata": {"path": str(path.parent)}})
