@@ -221,13 +221,11 @@ def _implicit_bwd(solver, guess, adjoint, residuals, cotangents):
         U_bar = jnp.zeros_like(U)
     # The states are the solver's forward map under U: pull their cotangent back first (a
     # function of the controls alone, the effort say, leaves it a symbolic zero: no pass).
-    if isinstance(states_bar, SymbolicZero):
-        model_bar_states = jax.tree.map(jnp.zeros_like, model)
-        params_bar_states = jax.tree.map(jnp.zeros_like, params)
-    else:
+    through_states = None
+    if not isinstance(states_bar, SymbolicZero):
         _, pull_states = jax.vjp(lambda u, m, p: solver.forward_states(p, m, u), U, model,
                                  params)
-        U_bar_states, model_bar_states, params_bar_states = pull_states(states_bar)
+        U_bar_states, *through_states = pull_states(states_bar)
         U_bar = U_bar + U_bar_states
     chiefs = solver.map_chiefs(params, model)
     J, nu, act = _multipliers(solver, params, model, U, chiefs)
@@ -251,8 +249,10 @@ def _implicit_bwd(solver, guess, adjoint, residuals, cotangents):
 
     model_bar, params_bar = jax.grad(weighted_conditions, argnums=(0, 1))(model, params)
     scale = jnp.where(status == Status.CONVERGED, -1.0, jnp.nan)
-    model_bar = jax.tree.map(lambda k, s: scale * k + s, model_bar, model_bar_states)
-    params_bar = jax.tree.map(lambda k, s: scale * k + s, params_bar, params_bar_states)
+    model_bar, params_bar = jax.tree.map(lambda k: scale * k, (model_bar, params_bar))
+    if through_states is not None:
+        model_bar, params_bar = jax.tree.map(jnp.add, (model_bar, params_bar),
+                                             tuple(through_states))
     return model_bar, params_bar, jax.tree.map(jnp.zeros_like, controls0)
 
 
