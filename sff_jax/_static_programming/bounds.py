@@ -178,13 +178,15 @@ def bounded_update(B, c, r_k, limits: ControlLimits, *starts,
     starts = starts + ((warm.multiplier,) if warm is not None else ())
     value0, U0, grad0, v0 = _dual(starts[0], B, c, r_k, u_max, norm)
     nu0 = starts[0]
+    better = jnp.ones(value0.shape, bool)  # a lone start (the warm one alone) is the best
     for other in starts[1:]:
         value1, U1, grad1, v1 = _dual(other, B, c, r_k, u_max, norm)
         better = value1 > value0
         nu0, value0, U0, grad0, v0 = (jnp.where(_expand(better, a), b, a) for a, b in (
             (nu0, other), (value0, value1), (U0, U1), (grad0, grad1), (v0, v1)))
     # Box: the first Newton matrix is the warm start's when every scenario starts from it
-    # with its saturation pattern (at the outer fixed point, the usual case).
+    # (the last start: `better` is its comparison) with its saturation pattern (at the outer
+    # fixed point, the usual case).
     reuse = None
     if warm is not None and norm == "box":
         reuse = jnp.all(better) & jnp.all((jnp.abs(v0) < u_max) == warm.free)
