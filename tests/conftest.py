@@ -17,6 +17,14 @@ the arithmetic the same. `tests/test_compile_options.py` checks, in a subprocess
 shipped flags alone, that solves agree with level 0 to rounding. Set
 `SFF_JAX_TEST_SHIPPED_XLA=1` to run the whole suite with the shipped flags instead.
 
+The suite also leaves out XLA:CPU's LLVM alias metadata (the three `xla_llvm_enable_*_metadata`
+flags in `TEST_XLA_FLAG`): on the large programs of a solve or its implicit derivative LLVM
+spends much of its compile time re-uniquing that metadata as it inlines kernels (a J2
+MPSP-RK4 gradient at level 0: 16.5 s -> 11.9 s to compile, bit for bit the same gradient). It
+is not shipped: at the shipped level it makes the batch-last bench kernels 2.6-3.9x slower to
+run (MPSP-RK4 and MPSP-Euler at batch 1024), so only the suite, which compiles far more than it
+runs, uses it.
+
 Level 0 is a bad trade for the few tests whose time is spent running rather than compiling:
 an infinite-time SDRE, which re-solves a CARE every step, runs ~13x slower at level 0 (the
 thesis-sdre-inf closed loop: 6.6 s against 0.5 s) for a compile only ~1.5x faster. Those tests
@@ -33,7 +41,9 @@ import shutil
 import tempfile
 
 _IS_WORKER = "PYTEST_XDIST_WORKER" in os.environ
-TEST_XLA_FLAG = "--xla_backend_optimization_level=0"
+TEST_XLA_FLAG = ("--xla_backend_optimization_level=0 --xla_llvm_enable_alias_scope_metadata=false"
+                 " --xla_llvm_enable_noalias_metadata=false"
+                 " --xla_llvm_enable_invariant_load_metadata=false")
 if os.environ.get("SFF_JAX_TEST_SHIPPED_XLA") != "1" and \
         "xla_backend_optimization_level" not in os.environ.get("XLA_FLAGS", ""):
     os.environ["XLA_FLAGS"] = f"{os.environ.get('XLA_FLAGS', '')} {TEST_XLA_FLAG}".strip()
@@ -47,13 +57,16 @@ import pytest  # noqa: E402
 
 import sff_jax  # noqa: E402, F401  (enables jax_enable_x64)
 
-SHIPPED_OPTIMISATION = {"xla_backend_optimization_level": 3}
-"""XLA's own default backend optimisation level: what a user's `sff_jax` compiles with."""
+SHIPPED_OPTIMISATION = {"xla_backend_optimization_level": 3,
+                        "xla_llvm_enable_alias_scope_metadata": True,
+                        "xla_llvm_enable_noalias_metadata": True,
+                        "xla_llvm_enable_invariant_load_metadata": True}
+"""XLA's own defaults for what `TEST_XLA_FLAG` changes: what a user's `sff_jax` compiles with."""
 
 
 def shipped_jit(fn, **jit_options):
-    """`jax.jit(fn, **jit_options)` compiled at the shipped optimisation level, not the suite's
-    level 0 (for run-bound tests: module doc)."""
+    """`jax.jit(fn, **jit_options)` compiled with the shipped options, not the suite's level 0
+    without alias metadata (for run-bound tests: module doc)."""
     return jax.jit(fn, compiler_options=SHIPPED_OPTIMISATION, **jit_options)
 
 

@@ -8,6 +8,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from conftest import shipped_jit
 from jax.test_util import check_grads
 
 import sff_jax as sj
@@ -48,7 +49,9 @@ def test_implicit_gradients_match_finite_differences(group):
     bases = jax.tree.map(lambda *v: jnp.stack(v), *[s.params() for s in scenarios])
     xs = jnp.array([[base_value(s, k) for k in KEYS] for s in scenarios])
     grads = jax.jit(jax.vmap(jax.grad(f)))(xs, bases)
-    values = jax.jit(jax.vmap(f, in_axes=(0, None)))  # one compile for every scenario
+    # one compile for every scenario's 2k + 1 finite-difference solves, at the shipped
+    # optimisation level (they run ~4x faster, for a compile ~1.2x longer: conftest)
+    values = shipped_jit(jax.vmap(f, in_axes=(0, None)))
     r = KEYS.index("weights.r")
     others = np.array([i for i in range(len(KEYS)) if i != r])
     for j, scenario in enumerate(scenarios):

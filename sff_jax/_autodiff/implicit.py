@@ -238,16 +238,23 @@ def _implicit_bwd(solver, guess, adjoint, residuals, cotangents):
             return U
         return U + act.along * (p.limits.u_max - params.limits.u_max)
 
-    def weighted_conditions(m, p):
-        """aᵀ(r_k U + Jᵀν) + bᵀ(Y_N − X*) at fixed ν and free controls, as a function of
-        (model, p), less the direct term ŪᵀU(p) of the saturated controls."""
-        r_k = p.dt * p.r_weight
+    def explicit_terms(m, p):
+        """The parts of aᵀ(r_k U + Jᵀν) + bᵀ(Y_N − X*) − ŪᵀU(p) that involve no rollout."""
         u = controls_of(p)
-        Y, Ja = jax.jvp(lambda uu: terminal_output(solver, p, m, uu), (u,), (a,))
-        return (r_k * jnp.vdot(a, u) + jnp.dot(nu, Ja) + jnp.dot(b, Y - target_state(p))
+        return (p.dt * p.r_weight * jnp.vdot(a, u) - jnp.dot(b, target_state(p))
                 - jnp.vdot(U_bar, u))
 
-    model_bar, params_bar = jax.grad(weighted_conditions, argnums=(0, 1))(model, params)
+    def pullback_of_terminal(delta, w):
+        """∇_(model, p) of wᵀY_N(U(p) + δ; model, p)."""
+        _, pull = jax.vjp(lambda m, p: terminal_output(solver, p, m, controls_of(p) + delta),
+                          model, params)
+        return pull(w)
+
+    # ∇_(model, p) of νᵀ(J a) + bᵀY_N: the directional derivative of the pullback along
+    # (δ, w) = (a, b) (it is linear in w), forward over reverse.
+    _, through_map = jax.jvp(pullback_of_terminal, (jnp.zeros_like(U), nu), (a, b))
+    explicit = jax.grad(explicit_terms, argnums=(0, 1))(model, params)
+    model_bar, params_bar = jax.tree.map(jnp.add, explicit, through_map)
     scale = jnp.where(status == Status.CONVERGED, -1.0, jnp.nan)
     model_bar, params_bar = jax.tree.map(lambda k: scale * k, (model_bar, params_bar))
     if through_states is not None:
