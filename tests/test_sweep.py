@@ -46,13 +46,14 @@ def test_killed_then_resumed_sweep_equals_an_uninterrupted_one(tmp_path):
     # The state a kill during the second chunk leaves: its file absent, a partial temp file.
     last = tmp_path / "cut" / "chunk-00001.parquet"
     os.remove(last)
-    (tmp_path / "cut" / "chunk-00001.parquet.tmp").write_bytes(b"partial")
+    partial = tmp_path / "cut" / ".chunk-00001.parquet.tmp"
+    partial.write_bytes(b"partial")
     with pytest.raises(SweepError, match="--resume"):
         _sweep(tmp_path / "cut")
     run_sweep(BASE, sweep_table(AXES), str(tmp_path / "cut"), method="mpsp", chunk=3,
               model="kepler", resume=True, progress=False)
     resumed = read_sweep(str(tmp_path / "cut"))
-    assert last.exists()
+    assert last.exists() and not partial.exists()
     assert resumed.equals(whole)
     with pytest.raises(SweepError, match="different sweep"):
         run_sweep(BASE, sweep_table({"e": "0:0.2:2"}), str(tmp_path / "cut"), method="mpsp",
@@ -96,10 +97,62 @@ def test_cli_sweep_json_summary_csv_and_existing_directory(tmp_path, capsys):
     assert main(argv) == 0
     record = json.loads(capsys.readouterr().out)
     assert record["summary"]["scenarios"] == 2 and record["summary"]["success_rate"] == 1.0
-    assert (out / "results.csv").read_text().startswith("scenario,chief.e,")
-    meta = json.loads((out / "metadata.json").read_text())
+    assert (out / "_results.csv").read_text().startswith("scenario,chief.e,")
+    meta = json.loads((out / "_metadata.json").read_text())
     assert meta["dtype"] == "float64" and meta["command_line"][:2] == ["sff-jax", "sweep"]
     assert main(argv) == 2 and "--resume" in capsys.readouterr().err
+
+
+def test_a_sweep_directory_opens_in_pandas_polars_pyarrow_and_xarray(tmp_path, capsys):
+    import pandas as pd
+    import polars as pl
+    import pyarrow.dataset as ds
+
+    from sff_jax._batch.sweep import grid_dataset
+
+    out = tmp_path / "grid"
+    argv = ["sweep", "--method", "mpsp", "--model", "kepler", "--scenario-file",
+            str(_scenario_file(tmp_path)), "--e", "0:0.3:2", "--rho-f", "5:20:2",
+            "--theta0", "30", "--chunk", "3", "--out", str(out), "--quiet", "--csv", "--plot"]
+    assert main(argv) == 0
+    capsys.readouterr()
+    names = sorted(p.name for p in out.iterdir())
+    assert "_metadata.json" in names and "_results.csv" in names and "_sweep_maps.png" in names
+    (out / ".chunk-00002.parquet.tmp").write_bytes(b"a write cut short")  # readers skip it
+    rows = read_sweep(str(out))
+    assert len(rows) == 4
+    frame = pd.read_parquet(out).sort_values("scenario").reset_index(drop=True)
+    pd.testing.assert_frame_equal(frame, rows)
+    polars = pl.read_parquet(f"{out}/*.parquet").sort("scenario")
+    assert polars.columns == list(rows.columns)
+    np.testing.assert_array_equal(polars["effort"].to_numpy(), rows["effort"].to_numpy())
+    table = ds.dataset(out).to_table()
+    assert table.num_rows == 4
+    units = {f.name: (f.metadata or {}).get(b"unit") for f in table.schema}
+    assert units["effort"] == b"km2/s3" and units["deputy.final.rho_km"] == b"km"
+    assert units["chief.e"] == b"" and units["terminal_position_error"] == b"km"
+    assert table.schema.metadata[b"sff_jax.version"].decode() == sj.__version__
+
+    grid = read_sweep(str(out), form="xarray")
+    assert dict(grid.sizes) == {"chief.e": 2, "deputy.final.rho_km": 2}
+    assert float(grid["deputy.initial.theta_deg"]) == 30.0  # held: a scalar coordinate
+    assert grid["effort"].attrs["units"] == "km2/s3"
+    assert grid["deputy.final.rho_km"].attrs["units"] == "km"
+    for _, row in rows.iterrows():
+        at = grid.sel({"chief.e": row["chief.e"], "deputy.final.rho_km":
+                       row["deputy.final.rho_km"]})
+        assert float(at["effort"]) == row["effort"] and int(at["scenario"]) == row["scenario"]
+    with pytest.raises(SweepError, match="not a full grid"):
+        grid_dataset(rows.iloc[:3])  # a chunk missing
+    with pytest.raises(ValueError, match="form="):
+        read_sweep(str(out), form="csv")
+
+    # A directory of an older sff_jax (`metadata.json`) resumes, and its metadata moves over.
+    os.replace(out / "_metadata.json", out / "metadata.json")
+    argv[argv.index("--plot")] = "--resume"
+    assert main(argv) == 0
+    assert (out / "_metadata.json").exists() and not (out / "metadata.json").exists()
+    pd.testing.assert_frame_equal(read_sweep(str(out)), rows)
 
 
 def _scenario_file(tmp_path):
@@ -123,7 +176,7 @@ def test_forced_four_device_cpu_run_equals_one_device(tmp_path):
     env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=4")
     subprocess.run([sys.executable, "-c", FOUR_DEVICES, str(tmp_path / "four")], env=env,
                    check=True, timeout=600)
-    meta = json.loads((tmp_path / "four" / "metadata.json").read_text())
+    meta = json.loads((tmp_path / "four" / "_metadata.json").read_text())
     assert meta["devices"] == 4
     run_sweep(BASE, sweep_table({"e": "0:0.3:3", "rho_f": "5:20:2"}), str(tmp_path / "one"),
               method="mpsp", chunk=4, model="kepler", progress=False)

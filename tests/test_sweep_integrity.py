@@ -81,10 +81,10 @@ def test_a_new_sweep_never_reuses_stale_chunks(whole, tmp_path):
     before = {p: p.read_bytes() for p in out.glob("chunk-*.parquet")}
     with pytest.raises(SweepError, match="already holds a sweep"):
         _sweep(out, model="kepler")
-    os.remove(out / "metadata.json")
-    with pytest.raises(SweepError, match="3 chunk file.* and no metadata.json"):
+    os.remove(out / "_metadata.json")
+    with pytest.raises(SweepError, match="3 chunk file.* and no _metadata.json"):
         _sweep(out)
-    with pytest.raises(SweepError, match="no metadata.json"):
+    with pytest.raises(SweepError, match="no _metadata.json"):
         _sweep(out, resume=True)
     assert {p: p.read_bytes() for p in out.glob("chunk-*.parquet")} == before
     for path in before:
@@ -119,7 +119,7 @@ def test_concurrent_sweeps_into_one_directory(tmp_path, capsys):
         assert main(argv) == EXIT_BAD_INPUT
         err = capsys.readouterr().err
         assert f"being written by another sweep (process {holder.pid}" in err
-        assert not list(out.glob("chunk-*")) and not (out / "metadata.json").exists()
+        assert not list(out.glob("chunk-*")) and not (out / "_metadata.json").exists()
     finally:
         holder.send_signal(signal.SIGKILL)
         holder.wait(timeout=60)
@@ -164,13 +164,13 @@ def test_a_chunk_of_another_sweep_is_recomputed(whole, tmp_path, capsys, other):
 def test_damaged_metadata_is_refused_naming_the_file(tmp_path, capsys):
     out = tmp_path / "meta"
     _sweep(out)
-    (out / "metadata.json").write_text('{"identity": ')
+    (out / "_metadata.json").write_text('{"identity": ')
     base = tmp_path / "base.toml"
     base.write_text(sj.scenario_to_toml(BASE))
     code = main(["sweep", "--method", "lqr", "--model", "hcw", "--scenario-file", str(base),
                  "--e", "0:0.1:5", "--chunk", "2", "--out", str(out), "--resume", "--quiet"])
     err = capsys.readouterr().err
-    assert code == EXIT_BAD_INPUT and "metadata.json is damaged" in err
+    assert code == EXIT_BAD_INPUT and "_metadata.json is damaged" in err
     assert err.count("\n") == 1 and "Traceback" not in err
 
 
@@ -193,7 +193,7 @@ def test_a_failed_start_leaves_no_directory(tmp_path, monkeypatch):
 def test_chunk_larger_than_the_sweep_is_cut_to_it(tmp_path):
     record = _sweep(tmp_path / "big", axes={"e": "0:0.1:2"}, chunk=1_000_000_000)
     assert record["chunk"] == 2 and record["chunks"] == 1
-    meta = json.loads((tmp_path / "big" / "metadata.json").read_text())
+    meta = json.loads((tmp_path / "big" / "_metadata.json").read_text())
     assert meta["identity"]["chunk"] == 2 and len(read_sweep(str(tmp_path / "big"))) == 2
 
 

@@ -6,6 +6,7 @@ import os
 import numpy as np
 
 from sff_jax._batch.sweep import AXES
+from sff_jax._batch.sweep_dir import HISTOGRAMS_FILE, MAPS_FILE
 
 MAPPED = (("effort", "effort [km²/s³]"),
           ("terminal_position_error", "truth terminal position error [km]"),
@@ -38,7 +39,7 @@ def plot_sweep(df, out_dir: str) -> list[str]:
             fig.colorbar(mesh, ax=ax, label=label)
             ax.set_xlabel(cx)
             ax.set_ylabel(cy)
-        path = os.path.join(out_dir, "sweep_maps.png")
+        path = os.path.join(out_dir, MAPS_FILE)
     else:
         fig, axs = plt.subplots(1, len(MAPPED), figsize=(5 * len(MAPPED), 4), layout="constrained")
         for ax, (col, label) in zip(axs, MAPPED, strict=True):
@@ -50,7 +51,7 @@ def plot_sweep(df, out_dir: str) -> list[str]:
             ax.hist(values, bins=40)
             ax.set_xlabel(label)
             ax.set_ylabel("scenarios")
-        path = os.path.join(out_dir, "sweep_histograms.png")
+        path = os.path.join(out_dir, HISTOGRAMS_FILE)
     fig.suptitle(f"{len(df)} scenarios, {int(df['converged'].sum())} converged")
     fig.savefig(path, dpi=110)
     plt.close(fig)

@@ -1,13 +1,17 @@
 """Batch sweeps: a table of scenarios (grid or Monte Carlo over scenario axes) solved chunk by
 chunk with one compiled, vmapped call per chunk, written to disk as it goes.
 
-Output (a directory): `metadata.json` (versions, device, dtype, command line, seed, axes,
+Output (a directory): `_metadata.json` (versions, device, dtype, command line, seed, axes,
 base scenario, chunk size, and the sweep's identity) and one Parquet file per chunk,
-`chunk-00000.parquet`, …, each written to a temporary name and renamed, so a killed sweep
-loses at most the chunk in flight and `resume=True` solves only the missing chunks. Parquet
-because it is columnar, typed and compressed, keeps float64 exactly, and pandas, polars
-(`pl.read_parquet(f"{DIR}/chunk-*.parquet")`) and pyarrow read the chunk files; `read_sweep`
-returns them as one pandas DataFrame sorted by scenario index.
+`chunk-00000.parquet`, …, each written to a hidden temporary name and renamed, so a killed
+sweep loses at most the chunk in flight and `resume=True` solves only the missing chunks.
+Parquet because it is columnar, typed and compressed, keeps float64 exactly, and the directory
+reads as one dataset: `pd.read_parquet(DIR)`, `pyarrow.dataset.dataset(DIR)`,
+`pl.read_parquet(f"{DIR}/*.parquet")` (every other file's name starts with `_` or `.`). Each
+chunk's schema carries the unit of every column (field metadata `unit`), the sweep's identity
+digest and the sff_jax version.
+`read_sweep` returns the rows as one pandas DataFrame sorted by scenario index, or a grid
+sweep as an `xarray.Dataset` with its axes as dimensions.
 
 Chunks have a fixed size: the last one is padded with copies of its last scenario (the padded
 rows are dropped), so every chunk runs the same compiled function. With several devices each
@@ -36,6 +40,7 @@ import numpy as np
 
 from sff_jax._batch.sweep_dir import (
     IDENTITY_KEY,
+    LEGACY_METADATA,
     METADATA,
     DirectoryLock,
     SweepError,
@@ -43,6 +48,8 @@ from sff_jax._batch.sweep_dir import (
     chunk_files,
     chunk_path,
     identity_digest,
+    metadata_path,
+    partial_path,
     prepare_directory,
     sweep_identity,
     warn,
@@ -334,14 +341,39 @@ def _device_layout(tree):
     return jax.device_put(tree, sharding)
 
 
+RESULT_UNITS = {"status": "", "converged": "", "iterations": "",
+                "terminal_position_error": "km", "terminal_velocity_error": "km/s",
+                "predicted_terminal_position_error": "km", "rho_error_pct": "%",
+                "effort": "km2/s3", "delta_v": "km/s", "scenario": "", J2_COLUMN: ""}
+"""The unit of every column a sweep always writes (`AXES` has the axes'); "" is
+dimensionless (a label, a flag, a count or a ratio)."""
+VERSION_KEY = "sff_jax.version"
+"""The Parquet schema-metadata key of the sff_jax version that wrote a chunk."""
+
+
+def column_unit(column: str) -> str | None:
+    """The unit of a sweep column ("" dimensionless), or None where the method's extra column
+    has none recorded."""
+    if column in AXES:
+        return AXES[column].unit
+    return RESULT_UNITS.get(column)
+
+
 def _write_parquet(path: str, columns: dict[str, np.ndarray], identity: str) -> None:
-    """Write a chunk (to a temporary name, then renamed), tagged with its sweep's identity
-    digest in the Parquet schema metadata."""
+    """Write a chunk (to a hidden temporary name, then renamed), with each column's unit as
+    field metadata and the sweep's identity digest and the sff_jax version as schema
+    metadata."""
     import pyarrow as pa
     import pyarrow.parquet as pq
 
-    tmp = path + ".tmp"
-    table = pa.table(columns).replace_schema_metadata({IDENTITY_KEY: identity})
+    from sff_jax._version import __version__
+
+    tmp = partial_path(path)
+    table = pa.table(columns)
+    fields = [field.with_metadata({"unit": unit}) if (unit := column_unit(field.name))
+              is not None else field for field in table.schema]
+    table = table.cast(pa.schema(fields, metadata={IDENTITY_KEY: identity,
+                                                   VERSION_KEY: __version__}))
     pq.write_table(table, tmp)
     os.replace(tmp, path)
 
@@ -400,6 +432,8 @@ def _undo_start(out_dir: str, created: bool) -> None:
     for name in (METADATA, METADATA + ".tmp"):
         with contextlib.suppress(FileNotFoundError):
             os.remove(os.path.join(out_dir, name))
+    with contextlib.suppress(FileNotFoundError):
+        os.remove(partial_path(os.path.join(out_dir, METADATA)))
     if created:
         with contextlib.suppress(OSError):
             os.rmdir(out_dir)  # only if nothing else is in it
@@ -410,7 +444,7 @@ def run_sweep(base: Scenario, table: dict[str, np.ndarray], out_dir: str, *, met
               progress: bool = True, **solver_options) -> dict:
     """Solve every row of `table` (from `sweep_table`) and write the results to `out_dir`.
 
-    Returns the metadata record (also written as `metadata.json`). Each process of a
+    Returns the metadata record (also written as `_metadata.json`). Each process of a
     multi-host run (`jax.distributed.initialize`) solves the chunks i with
     i mod process_count = process_index and writes its own chunk files.
 
@@ -438,7 +472,7 @@ def run_sweep(base: Scenario, table: dict[str, np.ndarray], out_dir: str, *, met
     tag = identity_digest(identity)
     created = prepare_directory(out_dir, identity, resume=resume)
     meta_path = os.path.join(out_dir, METADATA)
-    fresh = not os.path.exists(meta_path)
+    fresh = not os.path.exists(metadata_path(out_dir))
     try:
         lock = DirectoryLock(out_dir, jax.process_index()).acquire()
     except SweepError:
@@ -455,9 +489,11 @@ def run_sweep(base: Scenario, table: dict[str, np.ndarray], out_dir: str, *, met
             "process_count": jax.process_count(),
         }
         if jax.process_index() == 0:
-            with open(meta_path + ".tmp", "w", encoding="utf-8") as f:
+            with open(partial_path(meta_path), "w", encoding="utf-8") as f:
                 json.dump(record, f, indent=2)
-            os.replace(meta_path + ".tmp", meta_path)
+            os.replace(partial_path(meta_path), meta_path)
+            with contextlib.suppress(FileNotFoundError):  # an older sff_jax's name, resumed
+                os.remove(os.path.join(out_dir, LEGACY_METADATA))
         present = chunk_files(out_dir)
         foreign = sorted(i for i in present if i >= n_chunks)
         if foreign:
@@ -467,8 +503,9 @@ def run_sweep(base: Scenario, table: dict[str, np.ndarray], out_dir: str, *, met
         todo = []
         for i in mine:
             path = chunk_path(out_dir, i)
-            with contextlib.suppress(FileNotFoundError):
-                os.remove(path + ".tmp")  # a write cut short by a kill
+            for partial in (partial_path(path), path + ".tmp"):  # (and an older sff_jax's)
+                with contextlib.suppress(FileNotFoundError):
+                    os.remove(partial)  # a write cut short by a kill
             if i not in present:
                 todo.append(i)
                 continue
@@ -505,9 +542,49 @@ def run_sweep(base: Scenario, table: dict[str, np.ndarray], out_dir: str, *, met
     return record
 
 
-def read_sweep(out_dir: str):
-    """All chunk files of a sweep as one pandas DataFrame, sorted by scenario index. A chunk
-    that cannot be read is a `SweepError` naming the file."""
+SWEEP_FORMS = ("pandas", "xarray")
+
+
+def read_sweep(out_dir: str, form: str = "pandas"):
+    """All chunk files of a sweep as one pandas DataFrame sorted by scenario index, or with
+    `form="xarray"` a grid sweep as an `xarray.Dataset` (`grid_dataset`). A chunk that cannot
+    be read is a `SweepError` naming the file."""
+    if form not in SWEEP_FORMS:
+        raise ValueError(f"form={form!r}: choose one of {', '.join(SWEEP_FORMS)}")
+    df = _read_rows(out_dir)
+    return grid_dataset(df) if form == "xarray" else df
+
+
+def grid_dataset(df):
+    """A grid sweep's rows (`read_sweep`) as an `xarray.Dataset`: every axis with more than one
+    value (and `model.j2` with `--j2 both`) is a dimension, in table order; an axis held at one
+    value is a scalar coordinate; every other column is a data variable over the dimensions,
+    with its unit as the `units` attribute. A table that is not a full grid (a Monte-Carlo
+    sweep, or missing chunks) is a `SweepError`."""
+    try:
+        import xarray  # noqa: F401  (pandas' to_xarray needs it)
+    except ImportError:
+        raise ImportError("read_sweep(form='xarray') needs xarray: pip install xarray") \
+            from None
+    axes = [c for c in df.columns if c in AXES or c == J2_COLUMN]
+    dims = [c for c in axes if df[c].nunique() > 1]
+    held = [c for c in axes if c not in dims]
+    sizes = [df[c].nunique() for c in dims]
+    if math.prod(sizes) != len(df) or df.duplicated(dims).any():
+        raise SweepError(f"the sweep's {len(df)} rows are not a full grid over "
+                         f"{', '.join(dims) or 'no axis'} ({' x '.join(map(str, sizes))} "
+                         "points): a Monte-Carlo sweep, or one with chunks missing, reads as "
+                         "a table (form='pandas')")
+    ds = df.drop(columns=held).set_index(dims).sort_index().to_xarray()
+    ds = ds.assign_coords({c: df[c].iloc[0] for c in held})
+    for name in [*ds.data_vars, *ds.coords]:
+        if (unit := column_unit(str(name))) is not None:
+            ds[name].attrs["units"] = unit
+    return ds
+
+
+def _read_rows(out_dir: str):
+    """The chunk files of `out_dir` as one DataFrame sorted by scenario index."""
     import pyarrow as pa
     import pyarrow.parquet as pq
 

@@ -2,7 +2,13 @@
 
 A sweep directory is trusted only as far as it can be checked:
 
-- **Identity.** `metadata.json` records everything that changes a row (`sweep_identity`): the
+- **Readable as a dataset.** Only the chunk files are Parquet and only their names start
+  with a letter: the metadata (`_metadata.json`), the `--csv` and `--plot` outputs (`_…`), the
+  locks and a chunk being written (`.…`) are named so that `pd.read_parquet(DIR)`,
+  `pyarrow.dataset.dataset(DIR)` and `pl.read_parquet(f"{DIR}/*.parquet")` read the rows alone
+  (they skip names starting with `_` or `.`). A directory written by an older sff_jax
+  (`metadata.json`, `results.csv`) is still resumed; its metadata moves to the new name.
+- **Identity.** `_metadata.json` records everything that changes a row (`sweep_identity`): the
   base scenario (every field), the method and every solver option, the input table's digest
   (axes, seed, samples, J2 choice), the chunk size and the sff_jax and JAX versions. A resume
   whose identity differs in any of these is refused, naming the first difference.
@@ -27,7 +33,9 @@ from importlib.metadata import PackageNotFoundError, version
 
 import numpy as np
 
-METADATA = "metadata.json"
+METADATA = "_metadata.json"
+LEGACY_METADATA = "metadata.json"
+"""The metadata's name before sff_jax 0.2 (read and moved on resume)."""
 CHUNK_PREFIX = "chunk-"
 CHUNK_SUFFIX = ".parquet"
 
@@ -40,6 +48,21 @@ class SweepError(ValueError):
 def chunk_path(out_dir: str, index: int) -> str:
     """The file of chunk `index` (0-based) in `out_dir`."""
     return os.path.join(out_dir, f"{CHUNK_PREFIX}{index:05d}{CHUNK_SUFFIX}")
+
+
+def partial_path(path: str) -> str:
+    """Where the file `path` is written before it is renamed into place: a hidden name
+    (`.chunk-00000.parquet.tmp`) that dataset readers skip."""
+    head, tail = os.path.split(path)
+    return os.path.join(head, f".{tail}.tmp")
+
+
+def metadata_path(out_dir: str) -> str:
+    """The metadata file of `out_dir`: `_metadata.json`, or the legacy `metadata.json` of a
+    directory written by an older sff_jax when only that exists."""
+    path = os.path.join(out_dir, METADATA)
+    legacy = os.path.join(out_dir, LEGACY_METADATA)
+    return legacy if not os.path.exists(path) and os.path.exists(legacy) else path
 
 
 def chunk_files(out_dir: str) -> dict[int, str]:
@@ -76,8 +99,13 @@ def sweep_identity(base, method: str, options: dict, table_digest: str, chunk: i
             "chunk": chunk}
 
 
-OUTPUT_FILES = ("results.csv", "sweep_maps.png", "sweep_histograms.png")
-"""What a sweep writes besides its chunks and metadata (`--csv`, `--plot`)."""
+CSV_FILE = "_results.csv"
+MAPS_FILE = "_sweep_maps.png"
+HISTOGRAMS_FILE = "_sweep_histograms.png"
+OUTPUT_FILES = (CSV_FILE, MAPS_FILE, HISTOGRAMS_FILE,
+                "results.csv", "sweep_maps.png", "sweep_histograms.png")
+"""What a sweep writes besides its chunks and metadata (`--csv`, `--plot`), and the names an
+older sff_jax gave them."""
 
 IDENTITY_KEY = "sff_jax.sweep_identity"
 """The Parquet schema-metadata key under which each chunk carries its sweep's identity digest."""
@@ -128,8 +156,9 @@ def identity_difference(old: dict, new: dict) -> str | None:
 
 
 def read_metadata(out_dir: str) -> dict:
-    """`metadata.json` of `out_dir`; a damaged file is a `SweepError` naming it."""
-    path = os.path.join(out_dir, METADATA)
+    """The metadata of `out_dir` (`metadata_path`); a damaged file is a `SweepError` naming
+    it."""
+    path = metadata_path(out_dir)
     try:
         with open(path, encoding="utf-8") as f:
             record = json.load(f)
@@ -162,7 +191,7 @@ def prepare_directory(out_dir: str, identity: dict, *, resume: bool) -> bool:
         created = True
     if not os.access(out_dir, os.W_OK | os.X_OK):
         raise SweepError(f"--out {out_dir}: the directory is not writable")
-    has_meta = os.path.exists(os.path.join(out_dir, METADATA))
+    has_meta = os.path.exists(metadata_path(out_dir))
     chunks = chunk_files(out_dir)
     if not resume:
         if has_meta:
@@ -184,7 +213,7 @@ def prepare_directory(out_dir: str, identity: dict, *, resume: bool) -> bool:
         return created  # nothing to resume: a fresh start
     old = read_metadata(out_dir)
     if "identity" not in old:
-        raise SweepError(f"--resume: {os.path.join(out_dir, METADATA)} records no sweep "
+        raise SweepError(f"--resume: {metadata_path(out_dir)} records no sweep "
                          "identity (written by an older sff_jax): start a new sweep")
     diff = identity_difference(old["identity"], identity)
     if diff is not None:

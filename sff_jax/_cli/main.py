@@ -13,6 +13,7 @@ import math
 import os
 import sys
 
+from sff_jax._batch.sweep_dir import CSV_FILE
 from sff_jax._dynamics.model import MODELS
 from sff_jax._runtime.compile_cache import enable_compilation_cache
 from sff_jax._runtime.resources import ResourceError, check_solve_fits
@@ -441,7 +442,7 @@ def _cmd_sweep(args) -> int:
         raise UsageError(str(err)) from None
     stats = summary(df, args.success_km)
     if args.csv:
-        df.to_csv(os.path.join(args.out, "results.csv"), index=False)
+        df.to_csv(os.path.join(args.out, CSV_FILE), index=False)
     figures = []
     if args.plot:
         from sff_jax._batch.plots import plot_sweep
@@ -659,7 +660,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--resume", action="store_true", help="continue a killed sweep in --out")
     p.add_argument("--success-km", dest="success_km", type=_positive_float, default=None,
                    help="success also needs truth terminal position error <= this [km]")
-    p.add_argument("--csv", action="store_true", help="also write results.csv")
+    p.add_argument("--csv", action="store_true", help=f"also write {CSV_FILE} (all rows)")
     p.add_argument("--plot", action="store_true", help="write figures into --out")
     p.add_argument("--distributed", action="store_true",
                    help="call jax.distributed.initialize() first (one process per host)")
