@@ -254,3 +254,43 @@ def test_axes_are_scenario_keys_and_the_short_flags_are_aliases():
         sweep_table({"transfer.tf_s": "100:200:2"})
     with pytest.raises(SweepError, match="given twice"):
         sweep_table({"e": "0:0.1:2", "chief.e": "0.2"})
+
+
+def _free_port() -> int:
+    import socket
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@pytest.mark.parametrize("processes", [2, 3])
+def test_multi_process_sweep_writes_exactly_the_rows_of_one_process(tmp_path, processes):
+    """`sff-jax sweep --distributed` as P local processes of JAX's multi-controller runtime
+    (a localhost coordinator, one CPU device each): the merged directory holds bit for bit the
+    rows of a one-process run, each process wrote its own chunks (i mod P), and each
+    process's progress counts its own scenarios."""
+    argv = ["sweep", "--method", "mpsp", "--model", "kepler", "--scenario-file",
+            str(_scenario_file(tmp_path)), "--e", "0:0.3:3", "--rho-f", "5:20:2",
+            "--chunk", "2"]
+    assert main([*argv, "--out", str(tmp_path / "one"), "--quiet"]) == 0
+    port = _free_port()
+    env = dict(os.environ, JAX_COORDINATOR_ADDRESS=f"127.0.0.1:{port}",
+               JAX_NUM_PROCESSES=str(processes), JAX_PLATFORMS="cpu")
+    out = tmp_path / "many"
+    runs = [subprocess.Popen([sys.executable, "-m", "sff_jax", *argv, "--out", str(out),
+                              "--distributed"], env=dict(env, JAX_PROCESS_ID=str(i)),
+                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+            for i in range(processes)]
+    results = [run.communicate(timeout=600) for run in runs]
+    for run, (stdout, stderr) in zip(runs, results, strict=True):
+        assert run.returncode == 0, stderr[-2000:]
+        assert "6/6 converged" in stdout  # every process summarises the merged directory
+    for i, (_, stderr) in enumerate(results):
+        mine = [c for c in range(3) if c % processes == i]
+        bar = [line for line in stderr.replace("\r", "\n").splitlines() if "scenarios" in line]
+        assert bar and bar[-1].split()[1] == f"{2 * len(mine)}/{2 * len(mine)}", bar
+    meta = json.loads((out / "_metadata.json").read_text())
+    assert meta["process_count"] == processes and meta["process_index"] == 0
+    one, many = read_sweep(str(tmp_path / "one")), read_sweep(str(out))
+    assert one.equals(many)  # bitwise: the same compiled program on the same rows

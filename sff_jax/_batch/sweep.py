@@ -15,9 +15,11 @@ sweep as an `xarray.Dataset` with its axes as dimensions.
 
 Chunks have a fixed size: the last one is padded with copies of its last scenario (the padded
 rows are dropped), so every chunk runs the same compiled function. With several devices each
-chunk is laid out over a 1-D mesh of all of them (`NamedSharding`, batch axis split) and the
-chunk size is rounded up to a multiple of the device count. A chunk is never larger than the
-sweep (a `--chunk` beyond the row count is cut to it, rounded up to the device count).
+chunk is laid out over a 1-D mesh of all of this process's devices (`NamedSharding`, batch
+axis split) and the chunk size is rounded up to a multiple of the device count. A chunk is
+never larger than the sweep (a `--chunk` beyond the row count is cut to it, rounded up to the
+device count). Several processes (`--distributed`) each solve their own chunks on their own
+devices and write their own files: nothing crosses between processes until the end.
 
 The output directory's rules (identity checked on resume, no reuse of another sweep's files, one
 writer, damaged chunks recomputed) are `sff_jax._batch.sweep_dir`'s.
@@ -55,6 +57,7 @@ from sff_jax._batch.sweep_dir import (
     warn,
 )
 from sff_jax._common.status import Status
+from sff_jax._runtime.distributed import barrier
 from sff_jax._runtime.environment import environment
 from sff_jax._runtime.resources import HOST_BYTES_PER_ROW, check_fits, solve_bytes
 from sff_jax._scenario.scenario import Limits, PlantOverride, Scenario, ScenarioError
@@ -284,7 +287,7 @@ def batch_solver(method: str, base: Scenario, *, model: str | None = None,
 
 
 def _mesh() -> jax.sharding.Mesh:
-    return jax.sharding.Mesh(np.array(jax.devices()), ("batch",))
+    return jax.sharding.Mesh(np.array(jax.local_devices()), ("batch",))
 
 
 def _over_devices(batched):
@@ -293,7 +296,7 @@ def _over_devices(batched):
     stop on their own), rather than leaving the partitioning of the solver to GSPMD.
     `check_vma=False`: the solver has no collectives, and diffrax's loops do not carry the
     varying-axis types."""
-    if len(jax.devices()) == 1:
+    if len(jax.local_devices()) == 1:
         return batched
     spec = jax.sharding.PartitionSpec("batch")
     return jax.shard_map(batched, mesh=_mesh(), in_specs=spec, out_specs=spec, check_vma=False)
@@ -335,7 +338,7 @@ def _pad(tree, size: int):
 
 def _device_layout(tree):
     """Lay the batch axis over all devices (1-D mesh) when there are several."""
-    if len(jax.devices()) == 1:
+    if len(jax.local_devices()) == 1:
         return tree
     sharding = jax.sharding.NamedSharding(_mesh(), jax.sharding.PartitionSpec("batch"))
     return jax.device_put(tree, sharding)
@@ -445,8 +448,11 @@ def run_sweep(base: Scenario, table: dict[str, np.ndarray], out_dir: str, *, met
     """Solve every row of `table` (from `sweep_table`) and write the results to `out_dir`.
 
     Returns the metadata record (also written as `_metadata.json`). Each process of a
-    multi-host run (`jax.distributed.initialize`) solves the chunks i with
-    i mod process_count = process_index and writes its own chunk files.
+    multi-process run (`jax.distributed.initialize`) solves the chunks i with
+    i mod process_count = process_index on its own devices and writes their files; process 0
+    prepares the directory and writes the metadata while the others wait, then they join it as
+    a resume of the same sweep (a different identity is refused). A process that dies leaves
+    its missing chunks, which rerunning the same command with `--resume` solves.
 
     Everything is checked before any compute: every row's scenario, the solver options, the
     memory a chunk needs (`sff_jax._runtime.resources`), and the directory
@@ -457,7 +463,7 @@ def run_sweep(base: Scenario, table: dict[str, np.ndarray], out_dir: str, *, met
     """
     if isinstance(chunk, bool) or not isinstance(chunk, int | np.integer) or chunk < 1:
         raise SweepError(f"--chunk {chunk}: must be an integer >= 1")
-    n_dev = len(jax.devices())
+    n_dev = len(jax.local_devices())
     n_rows = table["scenario"].size
     # No chunk larger than the sweep (it would only solve padding), a multiple of the devices.
     chunk = -(-min(int(chunk), max(n_rows, 1)) // n_dev) * n_dev
@@ -470,7 +476,12 @@ def run_sweep(base: Scenario, table: dict[str, np.ndarray], out_dir: str, *, met
     inputs = {k: (metadata or {}).get(k) for k in ("axes", "seed", "samples", "j2")}
     identity = sweep_identity(base, method, options_record, digest, chunk, inputs)
     tag = identity_digest(identity)
-    created = prepare_directory(out_dir, identity, resume=resume)
+    # Several processes: the first prepares the directory and writes the metadata, the others
+    # wait for it and then join it as a resume of the same sweep (identity checked).
+    first = jax.process_index() == 0
+    if not first:
+        barrier("sff_jax sweep: directory ready")
+    created = prepare_directory(out_dir, identity, resume=resume or not first)
     meta_path = os.path.join(out_dir, METADATA)
     fresh = not os.path.exists(metadata_path(out_dir))
     try:
@@ -494,6 +505,7 @@ def run_sweep(base: Scenario, table: dict[str, np.ndarray], out_dir: str, *, met
             os.replace(partial_path(meta_path), meta_path)
             with contextlib.suppress(FileNotFoundError):  # an older sff_jax's name, resumed
                 os.remove(os.path.join(out_dir, LEGACY_METADATA))
+            barrier("sff_jax sweep: directory ready")
         present = chunk_files(out_dir)
         foreign = sorted(i for i in present if i >= n_chunks)
         if foreign:

@@ -394,6 +394,17 @@ def _cmd_compare(args) -> int:
     return code
 
 
+def _wait_for_every_process() -> bool:
+    """In a multi-process sweep, wait until every process has written its chunks; True in the
+    process that writes the directory-wide outputs (index 0, or the only one)."""
+    import jax
+
+    from sff_jax._runtime.distributed import barrier
+
+    barrier("sff_jax sweep: every chunk written")
+    return jax.process_index() == 0
+
+
 def _cmd_sweep(args) -> int:
     import os
 
@@ -407,6 +418,13 @@ def _cmd_sweep(args) -> int:
         sweep_table,
     )
 
+    if args.distributed:  # before anything starts JAX's backend
+        from sff_jax._runtime.distributed import initialize_from_environment
+
+        try:
+            initialize_from_environment()
+        except (ValueError, RuntimeError) as err:
+            raise UsageError(f"--distributed: {err}") from None
     scenario = _scenario_from_args(args)
     if args.plot:  # before the sweep runs, not after it
         try:
@@ -429,22 +447,19 @@ def _cmd_sweep(args) -> int:
         table = sweep_table(axes, j2=args.j2, samples=args.samples, seed=args.seed)
         meta = {"command_line": ["sff-jax", *(args.argv or [])], "seed": args.seed,
                 "axes": axes, "j2": args.j2, "samples": args.samples}
-        if args.distributed:
-            import jax
-
-            jax.distributed.initialize()
         run_sweep(scenario, table, args.out, method=args.method, chunk=args.chunk,
                   resume=args.resume, metadata=meta, progress=not args.quiet,
                   model=args.model, scheme=args.scheme, guess=args.guess,
                   max_iter=args.max_iter, design=args.design, posing=args.posing)
+        first = _wait_for_every_process()  # the summary is of the merged directory
         df = read_sweep(args.out)
     except SweepError as err:
         raise UsageError(str(err)) from None
     stats = summary(df, args.success_km)
-    if args.csv:
+    if args.csv and first:
         df.to_csv(os.path.join(args.out, CSV_FILE), index=False)
     figures = []
-    if args.plot:
+    if args.plot and first:
         from sff_jax._batch.plots import plot_sweep
 
         figures = plot_sweep(df, args.out)
@@ -663,7 +678,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--csv", action="store_true", help=f"also write {CSV_FILE} (all rows)")
     p.add_argument("--plot", action="store_true", help="write figures into --out")
     p.add_argument("--distributed", action="store_true",
-                   help="call jax.distributed.initialize() first (one process per host)")
+                   help="start JAX's multi-controller runtime first (JAX_COORDINATOR_ADDRESS, "
+                        "JAX_NUM_PROCESSES, JAX_PROCESS_ID, or SLURM/Open MPI detected): each "
+                        "process solves the chunks i with i mod P = its index")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.add_argument("--json", action="store_true", help="print one JSON document")
     p.set_defaults(func=_cmd_sweep)

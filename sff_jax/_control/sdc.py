@@ -34,7 +34,7 @@ from sff_jax._dynamics.gravity import cube_ratio_minus_one, j2_acceleration
 from sff_jax._dynamics.hill_models import keplerian_chief, keplerian_chief_frame
 from sff_jax._scenario.params import DynamicsParams
 
-HILL_B = jnp.array([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 0.0],
+HILL_B = np.array([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 0.0],
                     [0.0, 1.0, 0.0], [0.0, 0.0, 0.0], [0.0, 0.0, 1.0]])
 """Control input matrix B of every Hill-frame model (thesis order); BᵀB = I₃."""
 

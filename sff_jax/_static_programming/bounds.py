@@ -35,6 +35,7 @@ Every array may carry trailing batch axes (the batch-last kernels' layout): `B` 
 import equinox as eqx
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from sff_jax._common.custom_types import Array
 from sff_jax._scenario.params import ControlLimits, project_onto_limits, saturated
@@ -48,7 +49,7 @@ pattern, so that step is exact); every norm stops after NEWTON_MAX_ITER steps.""
 STALL_RTOL = 1e-14
 """A Newton step that changes no control by more than STALL_RTOL × u_max (a few units of
 rounding) ends the iteration: the multiplier is then as exact as the controls can show."""
-_STEPS = {"box": 0.25 ** jnp.arange(5.0), "ball": 0.5 ** jnp.arange(10.0)}
+_STEPS = {"box": 0.25 ** np.arange(5.0), "ball": 0.5 ** np.arange(10.0)}
 """The line search's trial steps (all evaluated at once, elementwise): the box's piecewise
 quadratic g takes full steps near the optimum; the ball's curved projection needs finer ones."""
 

@@ -20,6 +20,7 @@ network sizes, posing) and `vmap`s over scenarios and over every hyper-parameter
 import equinox as eqx
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from sff_jax._common.custom_types import Array, Float, Scalar
 from sff_jax._common.status import Status
@@ -49,7 +50,7 @@ from sff_jax._scenario.params import ScenarioParams
 from sff_jax._scenario.relative_orbit import initial_state, relative_orbit_state, target_state
 from sff_jax._solve.solution import Solution, score
 
-_ACC = jnp.array(ACCELERATION_ROWS)
+_ACC = np.asarray(ACCELERATION_ROWS)
 
 
 class LQRNNSettings(eqx.Module):
