@@ -192,7 +192,7 @@ def bounded_update(B, c, r_k, limits: ControlLimits, *starts,
     if warm is not None and norm == "box":
         reuse = jnp.all(better) & jnp.all((jnp.abs(v0) < u_max) == warm.free)
 
-    trial = _STEPS[norm]
+    trial = jnp.asarray(_STEPS[norm])  # (a NumPy constant: importing starts no backend)
     steps = trial.reshape((-1,) + (1,) * len(batch))
 
     def running(carry):
