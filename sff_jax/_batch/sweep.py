@@ -432,11 +432,10 @@ def _chunk_rows(i: int, chunk: int, n_rows: int) -> slice:
 def _undo_start(out_dir: str, created: bool) -> None:
     """Remove what a sweep that failed before writing any chunk wrote (its metadata, and the
     directory if it created it), so that it does not block the corrected rerun."""
-    for name in (METADATA, METADATA + ".tmp"):
+    meta = os.path.join(out_dir, METADATA)
+    for path in (meta, partial_path(meta)):
         with contextlib.suppress(FileNotFoundError):
-            os.remove(os.path.join(out_dir, name))
-    with contextlib.suppress(FileNotFoundError):
-        os.remove(partial_path(os.path.join(out_dir, METADATA)))
+            os.remove(path)
     if created:
         with contextlib.suppress(OSError):
             os.rmdir(out_dir)  # only if nothing else is in it
