@@ -38,13 +38,15 @@ class PhaseDesign:
 
 
 def _objective(scenarios: list[Scenario], solver: AbstractSolver):
-    """Δv(θ_f, base) for the scenarios' common layout, and their stacked params."""
+    """Δv(θ_f, base, guess) for the scenarios' common layout (with the status and the
+    converged controls), and their stacked params. `guess`: "lqr" or an (N, 3) history."""
     build = params_with(scenarios[0], ("deputy.final.theta_deg",))
     bases = jax.tree.map(lambda *v: jnp.stack(v), *[s.params() for s in scenarios])
 
-    def delta_v(theta_deg, base):
-        sol = solve(build(theta_deg[None], base), solver, model=DEFAULT_MODEL, verify=False)
-        return sol.delta_v, sol.status
+    def delta_v(theta_deg, base, guess="lqr"):
+        sol = solve(build(theta_deg[None], base), solver, model=DEFAULT_MODEL, guess=guess,
+                    verify=False)
+        return sol.delta_v, (sol.status, sol.controls)
     return delta_v, bases
 
 
@@ -53,25 +55,31 @@ def optimise_final_phase(scenarios: list[Scenario], theta0_deg, *, steps: int = 
                          solver: AbstractSolver = DEFAULT_SOLVER) -> PhaseDesign:
     """Adam on θ_f (degrees) from `theta0_deg` (B,), all scenarios per step in one vmapped
     value-and-gradient call (implicit differentiation of the converged MPSP solve); the step
-    size decays from `learning_rate` (degrees) to 10 % of it over `steps` (cosine)."""
+    size decays from `learning_rate` (degrees) to 10 % of it over `steps` (cosine).
+
+    Each step's solves start from the previous step's converged controls (the first from the
+    LQR guess): θ_f moves by a few degrees a step, so MPSP needs fewer iterations than from
+    the LQR guess; the implicit gradient depends on the optimum alone, not on the start."""
     delta_v, bases = _objective(scenarios, solver)
-    value_and_grad = jax.jit(jax.vmap(jax.value_and_grad(delta_v, has_aux=True)))
+    value_and_grad = jax.vmap(jax.value_and_grad(delta_v, has_aux=True))
     optimiser = optax.adam(optax.cosine_decay_schedule(learning_rate, steps, alpha=0.1))
     theta = jnp.asarray(theta0_deg, dtype=jnp.float64)
     state = optimiser.init(theta)
     history = [np.asarray(theta)]
 
     @jax.jit
-    def step(theta, state):
-        (_, status), grad = value_and_grad(theta, bases)
+    def step(theta, state, guess):
+        """(Δv, status) at θ, and the next θ, Adam state and guess."""
+        (dv, (status, controls)), grad = value_and_grad(theta, bases, guess)
         grad = jnp.where(status == Status.CONVERGED, grad, 0.0)  # NaN-safe: hold a failed one
         updates, state = optimiser.update(grad, state, theta)
-        return optax.apply_updates(theta, updates), state
+        return (dv, status), (optax.apply_updates(theta, updates), state, controls)
 
+    guess = jax.jit(jax.vmap(lambda t, b: delta_v(t, b)[1][1]))(theta, bases)
     for _ in range(steps):
-        theta, state = step(theta, state)
+        _, (theta, state, guess) = step(theta, state, guess)
         history.append(np.asarray(theta))
-    (dv, status), _ = value_and_grad(theta, bases)
+    (dv, status), _ = step(theta, state, guess)  # the values at the last θ (update unused)
     return PhaseDesign(theta_f_deg=np.asarray(theta), delta_v=np.asarray(dv),
                        converged=np.asarray(status) == Status.CONVERGED,
                        history_deg=np.stack(history))
