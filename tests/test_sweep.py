@@ -294,3 +294,23 @@ def test_multi_process_sweep_writes_exactly_the_rows_of_one_process(tmp_path, pr
     assert meta["process_count"] == processes and meta["process_index"] == 0
     one, many = read_sweep(str(tmp_path / "one")), read_sweep(str(out))
     assert one.equals(many)  # bitwise: the same compiled program on the same rows
+    if processes != 2:
+        return
+    # A process killed mid-run: its chunk 1 absent and a partial file left. Rerunning the same
+    # command with --resume on every process solves that chunk alone.
+    os.remove(out / "chunk-00001.parquet")
+    (out / ".chunk-00001.parquet.tmp").write_bytes(b"cut short")
+    kept = {p.name: p.stat().st_mtime_ns for p in out.glob("chunk-*.parquet")}
+    env["JAX_COORDINATOR_ADDRESS"] = f"127.0.0.1:{_free_port()}"  # a new job
+    runs = [subprocess.Popen([sys.executable, "-m", "sff_jax", *argv, "--out", str(out),
+                              "--distributed", "--resume", "--quiet"],
+                             env=dict(env, JAX_PROCESS_ID=str(i)), stdout=subprocess.PIPE,
+                             stderr=subprocess.PIPE, text=True) for i in range(processes)]
+    for run in runs:
+        _, stderr = run.communicate(timeout=600)
+        assert run.returncode == 0, stderr[-2000:]
+    assert {p.name: p.stat().st_mtime_ns for p in out.glob("chunk-*.parquet")
+            if p.name in kept} == kept
+    assert (out / "chunk-00001.parquet").exists()
+    assert not (out / ".chunk-00001.parquet.tmp").exists()
+    assert one.equals(read_sweep(str(out)))

@@ -181,7 +181,7 @@ def test_a_failed_start_leaves_no_directory(tmp_path, monkeypatch):
         raise RuntimeError("out of memory while setting up")
 
     out = tmp_path / "failed"
-    monkeypatch.setattr(sweep, "stack_params", broken)
+    monkeypatch.setattr(sweep, "table_params", broken)
     with pytest.raises(RuntimeError, match="setting up"):
         _sweep(out)
     assert not out.exists()

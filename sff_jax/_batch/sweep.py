@@ -13,6 +13,13 @@ digest and the sff_jax version.
 `read_sweep` returns the rows as one pandas DataFrame sorted by scenario index, or a grid
 sweep as an `xarray.Dataset` with its axes as dimensions.
 
+Set-up has no Python per row: the table is built with array operations, every row is
+validated at once (`check_table`: the rows an array test marks are checked by the one-row
+reference `row_scenario`, which names the first refused one), and each chunk's params are
+built from row 0's scenario and the table's columns (`table_params`, equal bit for bit to one
+`Scenario` per row). The next chunk's solve is dispatched before the last chunk's results are
+converted and written, so host work overlaps the solve, and at most two chunks are held.
+
 Chunks have a fixed size: the last one is padded with copies of its last scenario (the padded
 rows are dropped), so every chunk runs the same compiled function. With several devices each
 chunk is laid out over a 1-D mesh of all of this process's devices (`NamedSharding`, batch
@@ -28,7 +35,6 @@ writer, damaged chunks recomputed) are `sff_jax._batch.sweep_dir`'s.
 import contextlib
 import dataclasses
 import hashlib
-import itertools
 import json
 import math
 import os
@@ -36,6 +42,7 @@ import re
 import sys
 import time
 
+import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -56,10 +63,13 @@ from sff_jax._batch.sweep_dir import (
     sweep_identity,
     warn,
 )
+from sff_jax._common.constants import J2_EARTH, R_EARTH_KM
 from sff_jax._common.status import Status
 from sff_jax._runtime.distributed import barrier
 from sff_jax._runtime.environment import environment
 from sff_jax._runtime.resources import HOST_BYTES_PER_ROW, check_fits, solve_bytes
+from sff_jax._scenario.keys import key_setter
+from sff_jax._scenario.params import ScenarioParams
 from sff_jax._scenario.scenario import Limits, PlantOverride, Scenario, ScenarioError
 from sff_jax._solve.solution import Solution
 from sff_jax._solve.solvers import solve
@@ -208,48 +218,123 @@ def sweep_table(axes: dict[str, str], *, j2: str | None = None, samples: int | N
     _check_rows((samples if samples is not None else math.prod(v.size for v in values.values()))
                 * j2_factor, "the sweep table (the product of the grid axes)")
     if samples is not None:
-        rows = [{n: float(values[n][k if values[n].size > 1 else 0]) for n in names}
-                for k in range(samples)]
-    else:
-        rows = [dict(zip(names, combo, strict=True))
-                for combo in itertools.product(*(values[n].tolist() for n in names))]
+        columns = [np.broadcast_to(values[n], (samples,)) for n in names]
+    else:  # the full product, last axis fastest (the order of itertools.product)
+        columns = [g.ravel() for g in np.meshgrid(*(values[n] for n in names), indexing="ij")]
+    n_base = samples if samples is not None else math.prod(c.size for c in values.values())
     j2_values = {"on": [True], "off": [False], "both": [False, True]}.get(j2, [None])
-    table = {AXES[n].column: np.array([r[n] for r in rows for _ in j2_values], dtype=np.float64)
-             for n in names}
+    table = {AXES[n].column: np.repeat(np.asarray(c, dtype=np.float64), len(j2_values))
+             for n, c in zip(names, columns, strict=True)}
     if j2 is not None:
-        table[J2_COLUMN] = np.array([v for _ in rows for v in j2_values], dtype=bool)
-    n_rows = len(rows) * len(j2_values)
+        table[J2_COLUMN] = np.tile(np.array(j2_values, dtype=bool), n_base)
+    n_rows = n_base * len(j2_values)
     table = {"scenario": np.arange(n_rows, dtype=np.int64), **table}
     return table
 
 
-def table_scenarios(base: Scenario, table: dict[str, np.ndarray]) -> list[Scenario]:
-    """The validated scenario of every row; a row the scenario rules refuse is reported with
-    its index and values."""
+def row_scenario(base: Scenario, table: dict[str, np.ndarray], k: int) -> Scenario:
+    """The validated scenario of row `k` of `table` (the reference every vectorised path of
+    the sweep is tested against); a row the scenario rules refuse raises `SweepError` with its
+    index and values."""
     by_column = {a.column: a for a in AXES.values()}
-    out = []
-    for k in range(table["scenario"].size):
-        changes: dict[str, dict] = {}
-        for column, values in table.items():
-            if column in by_column:
-                axis = by_column[column]
-                changes.setdefault(axis.section, {})[axis.field] = float(values[k])
-        empty = {"plant": PlantOverride(), "limits": Limits(u_max_km_s2=1.0)}
-        top = {section: dataclasses.replace(getattr(base, section) or empty[section], **fields)
-               for section, fields in changes.items() if section is not None}
-        top.update(changes.get(None, {}))
-        if J2_COLUMN in table:  # J2 on/off is the world's: the design model's and the plant's
-            top["j2"] = bool(table[J2_COLUMN][k])
-            if base.plant is not None or "plant" in top:
-                top["plant"] = dataclasses.replace(top.get("plant", base.plant),
-                                                   j2=bool(table[J2_COLUMN][k]))
-        try:  # all of a row's changes at once: validated as one scenario
-            s = base.replace(**top)
-        except ScenarioError as err:
-            where = ", ".join(f"{c}={table[c][k]:g}" for c in table if c != "scenario")
-            raise SweepError(f"scenario {k} ({where}): {err}") from None
-        out.append(s)
-    return out
+    changes: dict[str, dict] = {}
+    for column, values in table.items():
+        if column in by_column:
+            axis = by_column[column]
+            changes.setdefault(axis.section, {})[axis.field] = float(values[k])
+    empty = {"plant": PlantOverride(), "limits": Limits(u_max_km_s2=1.0)}
+    top = {section: dataclasses.replace(getattr(base, section) or empty[section], **fields)
+           for section, fields in changes.items() if section is not None}
+    top.update(changes.get(None, {}))
+    if J2_COLUMN in table:  # J2 on/off is the world's: the design model's and the plant's
+        top["j2"] = bool(table[J2_COLUMN][k])
+        if base.plant is not None or "plant" in top:
+            top["plant"] = dataclasses.replace(top.get("plant", base.plant),
+                                               j2=bool(table[J2_COLUMN][k]))
+    try:  # all of a row's changes at once: validated as one scenario
+        return base.replace(**top)
+    except ScenarioError as err:
+        where = ", ".join(f"{c}={table[c][k]:g}" for c in table if c != "scenario")
+        raise SweepError(f"scenario {k} ({where}): {err}") from None
+
+
+def table_scenarios(base: Scenario, table: dict[str, np.ndarray]) -> list[Scenario]:
+    """The validated scenario of every row (one Python object per row: for small tables and
+    as the reference; `run_sweep` validates and builds its batches vectorised)."""
+    return [row_scenario(base, table, k) for k in range(table["scenario"].size)]
+
+
+def _column(table, key, default) -> np.ndarray:
+    return np.asarray(table[key] if key in table else default, dtype=np.float64)
+
+
+def suspect_rows(template: Scenario, table: dict[str, np.ndarray]) -> np.ndarray:
+    """Rows (bool, per row) that may break a scenario rule, found with array operations: a
+    non-finite value, a ≤ 0 or e ∉ [0, 1) (chief and plant), ρ < 0, μ ≤ 0, q < 0, r ≤ 0,
+    u_max ≤ 0, a perigee below the Earth. `template` is row 0's scenario (the layout every row
+    shares). Never misses a row `row_scenario` refuses (tested); the rows it marks are
+    checked by `row_scenario`, which names the first bad one."""
+    n = table["scenario"].size
+    bad = np.zeros(n, dtype=bool)
+    for column in table:
+        if column in AXES:
+            bad |= ~np.isfinite(np.asarray(table[column], dtype=np.float64))
+    positive = ["chief.a_km", "plant.a_km", "model.mu_km3_s2", "weights.r",
+                "limits.u_max_km_s2"]
+    for key in positive:
+        if key in table:
+            bad |= ~(np.asarray(table[key], dtype=np.float64) > 0)
+    for key in ("deputy.initial.rho_km", "deputy.final.rho_km", "weights.q"):
+        if key in table:
+            bad |= ~(np.asarray(table[key], dtype=np.float64) >= 0)
+    a = _column(table, "chief.a_km", template.chief.a_km)
+    e = _column(table, "chief.e", template.chief.e)
+    plant = template.plant or PlantOverride()
+    plant_a = _column(table, "plant.a_km", a if plant.a_km is None else plant.a_km)
+    plant_e = _column(table, "plant.e", e if plant.e is None else plant.e)
+    for ecc in (e, plant_e):
+        bad |= ~((ecc >= 0) & (ecc < 1))
+    if not template.allow_subsurface_perigee:
+        for sma, ecc in ((a, e), (plant_a, plant_e)):
+            bad |= ~(sma * (1.0 - ecc) >= R_EARTH_KM)
+    return np.broadcast_to(bad, (n,))
+
+
+def check_table(base: Scenario, table: dict[str, np.ndarray]) -> Scenario:
+    """Validate every row of `table` with array operations (`suspect_rows`, each marked row
+    checked by `row_scenario`, the first refused one named in the `SweepError`); returns
+    row 0's scenario, the template of `table_params`."""
+    template = row_scenario(base, table, 0)
+    for k in np.flatnonzero(suspect_rows(template, table)):
+        row_scenario(base, table, int(k))
+    return template
+
+
+def _plant_setter(template: Scenario, key: str):
+    field = {"plant.a_km": "a", "plant.e": "e"}[key]
+    return lambda p, v: eqx.tree_at(lambda q: getattr(q.plant, field), p, v)
+
+
+def table_params(template: Scenario, table: dict[str, np.ndarray], rows: slice,
+                 size: int | None = None) -> ScenarioParams:
+    """The `ScenarioParams` of `rows` of `table` as NumPy arrays with a leading batch axis,
+    built with array operations from `template` (row 0's scenario, `check_table`) and the
+    key setters of `sff_jax.params_with`; equal bit for bit to `stack_params` of the rows'
+    scenarios (tested). `size`: pad to this many rows with copies of the last one."""
+    n = rows.stop - rows.start
+    size = n if size is None else size
+    take = np.minimum(np.arange(rows.start, rows.start + size), rows.stop - 1)
+    params = jax.tree.map(lambda leaf: np.full(size, np.asarray(leaf, dtype=np.float64)),
+                          template.params())
+    for column, values in table.items():
+        if column in AXES:
+            set_ = (_plant_setter(template, column) if column.startswith("plant.")
+                    else key_setter(template, column))
+            params = set_(params, np.asarray(values, dtype=np.float64)[take])
+    if J2_COLUMN in table:
+        j2 = np.where(np.asarray(table[J2_COLUMN], dtype=bool)[take], J2_EARTH, 0.0)
+        params = eqx.tree_at(lambda q: (q.dynamics.j2, q.plant.j2), params, (j2, j2))
+    return params
 
 
 def stack_params(scenarios: list[Scenario]):
@@ -309,11 +394,14 @@ RESULT_COLUMNS = ("status", "converged", "iterations", "terminal_position_error"
 shapes of the `Solution` attributes (km, km/s, %, km²/s³, km/s)."""
 
 
+_STATUS_LABELS = np.array([Status(code).label for code in range(max(Status) + 1)])
+
+
 def solution_columns(sol: Solution) -> dict[str, np.ndarray]:
     """The per-scenario result columns of a batched `Solution`."""
     status = np.asarray(sol.status)
     return {
-        "status": np.array([Status(int(s)).label for s in status]),
+        "status": _STATUS_LABELS[status],
         "converged": status == Status.CONVERGED,
         "iterations": np.asarray(sol.iterations).astype(np.int64),
         "terminal_position_error": np.asarray(sol.terminal_position_error),
@@ -326,14 +414,6 @@ def solution_columns(sol: Solution) -> dict[str, np.ndarray]:
         # identified-disturbance error, ...)
         **{key: np.asarray(v) for key, v in sol.info.items() if np.ndim(v) == 1},
     }
-
-
-def _pad(tree, size: int):
-    """Pad the leading axis of every leaf to `size` with copies of the last entry."""
-    def pad(a):
-        extra = size - a.shape[0]
-        return a if extra == 0 else jnp.concatenate([a, jnp.repeat(a[-1:], extra, axis=0)])
-    return jax.tree.map(pad, tree)
 
 
 def _device_layout(tree):
@@ -467,7 +547,7 @@ def run_sweep(base: Scenario, table: dict[str, np.ndarray], out_dir: str, *, met
     # No chunk larger than the sweep (it would only solve padding), a multiple of the devices.
     chunk = -(-min(int(chunk), max(n_rows, 1)) // n_dev) * n_dev
     check_sweep_size(n_rows, chunk, method, base.n_steps)
-    scenarios = table_scenarios(base, table)  # validates every row before any compute
+    template = check_table(base, table)  # validates every row before any compute
     solver, options = batch_solver(method, base, **solver_options)
     n_chunks = -(-n_rows // chunk)
     digest = table_digest(table)
@@ -531,17 +611,26 @@ def run_sweep(base: Scenario, table: dict[str, np.ndarray], out_dir: str, *, met
         bar = Progress(sum(sizes.values()), enabled=progress)
         done = sum(n for i, n in sizes.items() if i not in todo)
         bar.update(done)
-        for i in todo:
-            rows = _chunk_rows(i, chunk, n_rows)
-            params = _device_layout(_pad(stack_params(scenarios[rows]), chunk))
-            sol = jax.block_until_ready(solver(params))
-            n = rows.stop - rows.start  # the padded rows are dropped
-            columns = ({k: v[rows] for k, v in table.items()}
-                       | {k: v[:n] for k, v in solution_columns(sol).items()})
-            _write_parquet(chunk_path(out_dir, i), columns, tag)
-            written += 1
-            done += n
-            bar.update(done)
+        # One chunk in flight while the previous one is written: the solve is dispatched
+        # (asynchronously) before the host converts and writes the last results, so host
+        # work overlaps the device's; at most two chunks are held at a time.
+        pending = None
+        for i in [*todo, None]:
+            launched = None
+            if i is not None:
+                rows = _chunk_rows(i, chunk, n_rows)
+                launched = (i, rows, solver(_device_layout(table_params(template, table, rows,
+                                                                        chunk))))
+            if pending is not None:
+                j, rows_j, sol = pending
+                n = rows_j.stop - rows_j.start  # the padded rows are dropped
+                columns = ({k: v[rows_j] for k, v in table.items()}
+                           | {k: v[:n] for k, v in solution_columns(sol).items()})
+                _write_parquet(chunk_path(out_dir, j), columns, tag)
+                written += 1
+                done += n
+                bar.update(done)
+            pending = launched
         bar.close()
     except BaseException:
         if fresh and written == 0 and not chunk_files(out_dir):

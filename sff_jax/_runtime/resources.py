@@ -35,8 +35,10 @@ own (sparse KKT factorisation), an allowance rather than a measurement."""
 FIXED_BYTES = 512 * 2**20
 """Allowance for the compiled program, JAX's runtime and the Python process (bytes)."""
 
-HOST_BYTES_PER_ROW = 4_000
-"""Host memory one sweep row needs (its table entries, validated scenario and result row)."""
+HOST_BYTES_PER_ROW = 1_000
+"""Host memory one sweep row needs: its table entries, and its result row when the merged
+directory is read back for the summary (chunks in flight are `solve_bytes`'; no per-row
+Python objects are kept)."""
 
 
 class ResourceError(ValueError):

@@ -1,10 +1,11 @@
 """Scenario-file keys as differentiable inputs: `ScenarioParams` as a function of key values.
 
-A key is a scenario-file key with its section (SPEC §9), e.g. `chief.e`, `deputy.final.rho_km`,
-`transfer.tf_s`, `model.mu_km3_s2`; its value is in the key's own unit (degrees for `*_deg`),
-so a derivative with respect to it is per that unit. Chief keys move the real plant's chief
-too, except where the scenario's `[plant]` section overrides the field. `transfer.tf_s` keeps
-N = t_f/Δt fixed and changes Δt; `model.j2` is the J2 coefficient (0 when J2 is off).
+A key is a scenario-file key with its section (docs/scenario-file.md), e.g. `chief.e`,
+`deputy.final.rho_km`, `transfer.tf_s`, `model.mu_km3_s2`; its value is in the key's own unit
+(degrees for `*_deg`), so a derivative with respect to it is per that unit. Chief keys move the
+real plant's chief too, except where the scenario's `[plant]` section overrides the field.
+`transfer.tf_s` keeps N = t_f/Δt fixed and changes Δt; `model.j2` is the J2 coefficient (0 when
+J2 is off).
 """
 
 import math
@@ -70,7 +71,9 @@ def check_keys(keys) -> None:
                                 f"{', '.join(SCENARIO_KEYS)}")
 
 
-def _setter(scenario: Scenario, key: str) -> Callable:
+def key_setter(scenario: Scenario, key: str) -> Callable:
+    """`set_(params, value) -> params` with `key` set to `value` (in the key's unit; an array
+    of values gives a batch), following the scenario's `[plant]` layout (module doc)."""
     section, _, name = key.rpartition(".")
     if section == "chief":
         field, to_rad = _CHIEF[name]
@@ -116,7 +119,7 @@ def params_with(scenario: Scenario, keys: tuple[str, ...]) -> Callable:
     scenarios with the same `[plant]` layout, to share one compiled function)."""
     check_keys(keys)
     own = scenario.params()
-    setters = [_setter(scenario, k) for k in keys]
+    setters = [key_setter(scenario, k) for k in keys]
 
     def build(x, base: ScenarioParams | None = None) -> ScenarioParams:
         p = own if base is None else base
