@@ -34,6 +34,7 @@ writer, damaged chunks recomputed) are `sff_jax._batch.sweep_dir`'s.
 
 import contextlib
 import dataclasses
+import functools
 import hashlib
 import json
 import math
@@ -315,6 +316,13 @@ def _plant_setter(template: Scenario, key: str):
     return lambda p, v: eqx.tree_at(lambda q: getattr(q.plant, field), p, v)
 
 
+@functools.lru_cache(maxsize=8)
+def _host_params(template: Scenario) -> ScenarioParams:
+    """`template.params()` as NumPy scalars, made once: building a chunk's params then runs no
+    JAX operation (one would wait behind the solve in flight)."""
+    return jax.tree.map(lambda leaf: np.asarray(leaf, dtype=np.float64), template.params())
+
+
 def table_params(template: Scenario, table: dict[str, np.ndarray], rows: slice,
                  size: int | None = None) -> ScenarioParams:
     """The `ScenarioParams` of `rows` of `table` as NumPy arrays with a leading batch axis,
@@ -324,8 +332,7 @@ def table_params(template: Scenario, table: dict[str, np.ndarray], rows: slice,
     n = rows.stop - rows.start
     size = n if size is None else size
     take = np.minimum(np.arange(rows.start, rows.start + size), rows.stop - 1)
-    params = jax.tree.map(lambda leaf: np.full(size, np.asarray(leaf, dtype=np.float64)),
-                          template.params())
+    params = jax.tree.map(lambda leaf: np.full(size, leaf), _host_params(template))
     for column, values in table.items():
         if column in AXES:
             set_ = (_plant_setter(template, column) if column.startswith("plant.")
@@ -351,9 +358,11 @@ def stack_params(scenarios: list[Scenario]):
 def batch_solver(method: str, base: Scenario, *, model: str | None = None,
                  scheme: str | None = None, guess: str | None = None,
                  max_iter: int | None = None, sdc: int | str | None = None,
-                 design: str | None = None, posing: str | None = None):
+                 design: str | None = None, posing: str | None = None,
+                 columns: bool = False):
     """`jit(vmap(solve))` of `method` with its options: one compiled function for every chunk
-    of the sweep (same chunk size and grid)."""
+    of the sweep (same chunk size and grid). It returns the batched `Solution`, or with
+    `columns` only its `result_arrays` (what a sweep writes)."""
     if method not in METHODS or not METHODS[method].jitted:
         jax_methods = [m for m, s in METHODS.items() if s.jitted]
         raise SweepError(f"--method {method}: a sweep runs one of {', '.join(jax_methods)}")
@@ -367,8 +376,10 @@ def batch_solver(method: str, base: Scenario, *, model: str | None = None,
     options = {"model": model, **given}
     if max_iter is not None:
         options["options"] = IterationOptions(max_iter=int(max_iter))
-    return jax.jit(_over_devices(jax.vmap(
-        lambda p: solve(p, solver, model=model, guess=guess)))), options
+    batched = jax.vmap(lambda p: solve(p, solver, model=model, guess=guess))
+    if columns:
+        batched = (lambda f: lambda p: result_arrays(f(p)))(batched)
+    return jax.jit(_over_devices(batched)), options
 
 
 def _mesh() -> jax.sharding.Mesh:
@@ -397,23 +408,35 @@ shapes of the `Solution` attributes (km, km/s, %, km²/s³, km/s)."""
 _STATUS_LABELS = np.array([Status(code).label for code in range(max(Status) + 1)])
 
 
-def solution_columns(sol: Solution) -> dict[str, np.ndarray]:
-    """The per-scenario result columns of a batched `Solution`."""
-    status = np.asarray(sol.status)
+def result_arrays(sol: Solution) -> dict[str, jax.Array]:
+    """The per-scenario result quantities of a batched `Solution` (`RESULT_COLUMNS`' sources
+    and the method's one-value-per-scenario extras). Traceable: the sweep computes them inside
+    its compiled call, so a chunk's results come back as plain arrays (no operation runs on
+    them after the call, where it would wait behind the next chunk's solve)."""
     return {
-        "status": _STATUS_LABELS[status],
-        "converged": status == Status.CONVERGED,
-        "iterations": np.asarray(sol.iterations).astype(np.int64),
-        "terminal_position_error": np.asarray(sol.terminal_position_error),
-        "terminal_velocity_error": np.asarray(sol.terminal_velocity_error),
-        "predicted_terminal_position_error": np.asarray(sol.predicted_terminal_position_error),
-        "rho_error_pct": np.asarray(sol.rho_error_pct),
-        "effort": np.asarray(sol.effort),
-        "delta_v": np.asarray(sol.delta_v),
+        "status": sol.status,
+        "iterations": sol.iterations,
+        "terminal_position_error": sol.terminal_position_error,
+        "terminal_velocity_error": sol.terminal_velocity_error,
+        "predicted_terminal_position_error": sol.predicted_terminal_position_error,
+        "rho_error_pct": sol.rho_error_pct,
+        "effort": sol.effort,
+        "delta_v": sol.delta_v,
         # method extras, one value per scenario (CARE residuals, settling time, the LQR + NN
         # identified-disturbance error, ...)
-        **{key: np.asarray(v) for key, v in sol.info.items() if np.ndim(v) == 1},
+        **{key: v for key, v in sol.info.items() if jnp.ndim(v) == 1},
     }
+
+
+def solution_columns(results) -> dict[str, np.ndarray]:
+    """The per-scenario result columns (NumPy) of a chunk: `result_arrays`' dict, or a
+    batched `Solution`."""
+    if isinstance(results, Solution):
+        results = result_arrays(results)
+    columns = {key: np.asarray(v) for key, v in results.items()}
+    status = columns.pop("status")
+    return {"status": _STATUS_LABELS[status], "converged": status == Status.CONVERGED,
+            "iterations": columns.pop("iterations").astype(np.int64), **columns}
 
 
 def _device_layout(tree):
@@ -548,7 +571,7 @@ def run_sweep(base: Scenario, table: dict[str, np.ndarray], out_dir: str, *, met
     chunk = -(-min(int(chunk), max(n_rows, 1)) // n_dev) * n_dev
     check_sweep_size(n_rows, chunk, method, base.n_steps)
     template = check_table(base, table)  # validates every row before any compute
-    solver, options = batch_solver(method, base, **solver_options)
+    solver, options = batch_solver(method, base, columns=True, **solver_options)
     n_chunks = -(-n_rows // chunk)
     digest = table_digest(table)
     options_record = _options_record(options)
