@@ -2,10 +2,10 @@
 
 Importing `sff_jax` turns on JAX's float64 mode (`jax_enable_x64`): every computation in this
 package is float64 and position errors of 1e-9 km must be representable. This is announced here
-and in the README because it is process-wide. It also asks XLA:CPU to compile small loops as
+and in docs/runtime.md because it is process-wide. It also asks XLA:CPU to compile small loops as
 single functions and to prefer 512-bit vectors (opt out with `SFF_JAX_KEEP_XLA_FLAGS=1`).
 
-The public API is what `__all__` lists, grouped as the README groups it: solving, models and
+The public API is what `__all__` lists, grouped as docs/api.md groups it: solving, models and
 simulation, scenarios, orbits and constants, control building blocks, gradients, sweeps. The
 implementation lives in private subpackages (`_dynamics`, `_scenario`, `_control`,
 `_static_programming`, `_solve`, `_autodiff`, `_batch`, `_cli`), re-exported here. Two public

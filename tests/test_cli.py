@@ -39,6 +39,23 @@ def test_scenarios_json_lists_every_preset(capsys):
         assert key in first
 
 
+def test_a_bare_command_prints_the_usage(capsys):
+    status, out, err = _run(capsys)
+    assert status == 0 and err == ""
+    assert out.startswith("usage: sff-jax") and "scenarios" in out and "sweep" in out
+
+
+def test_scenarios_show_prints_a_preset_as_a_scenario_file(tmp_path, capsys):
+    for name in sj.PRESETS:
+        status, out, _ = _run(capsys, "scenarios", "show", name, "--toml")
+        assert status == 0
+        path = tmp_path / f"{name}.toml"
+        path.write_text(out)
+        assert sj.load_scenario(path) == sj.get_scenario(name)
+    status, out, _ = _run(capsys, "scenarios", "show", "thesis-mpsp-j2", "--json")
+    assert status == 0 and json.loads(out) == sj.get_scenario("thesis-mpsp-j2").summary()
+
+
 def test_scenarios_table(capsys):
     status, out, _ = _run(capsys, "scenarios")
     assert status == 0
@@ -85,7 +102,10 @@ def test_simulate_hcw_stays_on_its_relative_orbit(tmp_path, capsys):
      "not allowed with"),
     (["simulate", "--scenario-file", "/nonexistent/s.toml"], "cannot read scenario file"),
     (["frobnicate"], "invalid choice: 'frobnicate'"),
-    ([], "required"),
+    (["scenarios", "show"], "give a preset name"),
+    (["scenarios", "show", "nope", "--toml"], "unknown scenario 'nope'"),
+    (["scenarios", "thesis-lqrnn"], "invalid choice: 'thesis-lqrnn'"),
+    (["scenarios", "--toml"], "give `show NAME`"),
 ])
 def test_bad_input_is_one_line_with_status_2(capsys, argv, fragment):
     status, out, err = _run(capsys, *argv)

@@ -1,4 +1,4 @@
-"""The four models of SPEC §3 against independent truth (NumPy/SciPy code in `reference.py`)."""
+"""The four models (docs/models.md) against independent truth (NumPy/SciPy, `reference.py`)."""
 
 import jax
 import jax.numpy as jnp
@@ -57,8 +57,9 @@ def test_truth_plant_defaults_are_accurate_on_a_transfer():
 
 
 def test_relative_orbit_closed_form_solves_hcw():
-    """SPEC §5 states at time t equal HCW integrated from the t = 0 state (and the textbook
-    state-transition solution), with a radial offset so the along-track drift term is active."""
+    """Relative-orbit states (docs/conventions.md) at time t equal HCW integrated from the t = 0
+    state (and the textbook state-transition solution), with a radial offset so the along-track
+    drift term is active."""
     w = np.sqrt(MU / 8000.0**3)
     orbit = sj.RelativeOrbitParams(*map(jnp.asarray, (3.0, 0.4, 0.2, -0.5, 1.2, 0.7)))
     dyn = _scenario(8000.0, 0.0, 1.0).replace(chief=sj.ChiefElements(8000.0, 0.0)).params()

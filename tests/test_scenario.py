@@ -1,4 +1,4 @@
-"""Scenarios: presets (SPEC §8), the TOML format and every bad input of SPEC §9."""
+"""Scenarios: presets, the TOML format and every bad input (docs/scenario-file.md)."""
 
 import math
 import re

@@ -1,4 +1,4 @@
-"""Command-line interface: `sff-jax` / `python -m sff_jax` (SPEC §9).
+"""Command-line interface: `sff-jax` / `python -m sff_jax` (docs/cli.md).
 
 Exit statuses (`EXIT_*`): 0 when every solve of the command converged; 3 when any ended
 `max_iterations`, `diverged`, `failed` or `infeasible` (the output is still printed); 2 for bad
@@ -19,7 +19,7 @@ from sff_jax._runtime.compile_cache import enable_compilation_cache
 from sff_jax._runtime.resources import ResourceError, check_solve_fits
 from sff_jax._scenario.presets import DEFAULT_SCENARIO, PRESETS, get_scenario
 from sff_jax._scenario.scenario import Scenario, ScenarioError
-from sff_jax._scenario.toml_file import load_scenario
+from sff_jax._scenario.toml_file import load_scenario, scenario_to_toml
 from sff_jax._version import __version__
 
 EXIT_OK = 0
@@ -103,7 +103,8 @@ def _add_scenario_args(parser: argparse.ArgumentParser) -> None:
     group = parser.add_mutually_exclusive_group()
     group.add_argument("--scenario", metavar="NAME",
                        help=f"preset name (default {DEFAULT_SCENARIO}; see `sff-jax scenarios`)")
-    group.add_argument("--scenario-file", metavar="FILE.toml", help="scenario file (SPEC §9)")
+    group.add_argument("--scenario-file", metavar="FILE.toml",
+                       help="scenario file (docs/scenario-file.md)")
 
 
 def _add_solver_args(parser: argparse.ArgumentParser,
@@ -164,6 +165,23 @@ def _check_output_file(flag: str, path: str) -> None:
 
 
 def _cmd_scenarios(args) -> int:
+    if args.action is None and (args.name is not None or args.toml):
+        raise UsageError("scenarios: give `show NAME` to print one preset (e.g. "
+                         f"sff-jax scenarios show {DEFAULT_SCENARIO} --toml)")
+    if args.action == "show":
+        if args.name is None:
+            raise UsageError("scenarios show: give a preset name (sff-jax scenarios lists them)")
+        if args.toml and args.json:
+            raise UsageError("scenarios show: --toml or --json, not both")
+        try:
+            scenario = get_scenario(args.name)
+        except KeyError as err:
+            raise UsageError(err.args[0]) from None
+        if args.json:
+            _print_json(scenario.summary())
+        else:  # a scenario file to start from (loads back as the same scenario)
+            print(scenario_to_toml(scenario), end="")
+        return EXIT_OK
     records = [s.summary() for s in PRESETS.values()]
     if args.json:
         _print_json({"scenarios": records})
@@ -583,10 +601,15 @@ def build_parser() -> argparse.ArgumentParser:
                      "trajectory optimisation in JAX.", epilog=EXIT_STATUSES)
     parser.add_argument("--version", action="version", version=f"sff-jax {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
-    sub.required = True
 
-    p = sub.add_parser("scenarios", help="list the scenario presets",
-                       description="List the canonical scenario presets (SPEC §8).")
+    p = sub.add_parser("scenarios", help="list the scenario presets, or print one",
+                       description="List the canonical scenario presets "
+                       "(docs/scenario-file.md, presets); `scenarios show NAME` prints one as a "
+                       "scenario file to start from (or as JSON with --json).")
+    p.add_argument("action", nargs="?", choices=["show"], help="show: print one preset")
+    p.add_argument("name", nargs="?", metavar="NAME", help="the preset to show")
+    p.add_argument("--toml", action="store_true",
+                   help="with show: print the preset as a scenario file (the default)")
     p.add_argument("--json", action="store_true", help="print one JSON document")
     p.set_defaults(func=_cmd_scenarios)
 
@@ -740,6 +763,9 @@ def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     try:
         args = parser.parse_args(argv)
+        if args.command is None:  # a bare `sff-jax`: what it can do
+            parser.print_help()
+            return EXIT_OK
         args.argv = list(sys.argv[1:] if argv is None else argv)
         if args.func is not _cmd_bench:  # bench times compiles: it runs with the cache off
             enable_compilation_cache()

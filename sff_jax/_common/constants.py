@@ -1,4 +1,4 @@
-"""Physical constants (SPEC §2). Units: km, s."""
+"""Physical constants (docs/conventions.md, constants). Units: km, s."""
 
 MU_EARTH_KM3_S2 = 398600.4418
 """Earth's gravitational parameter μ, km³/s² (default)."""
@@ -10,4 +10,5 @@ R_EARTH_KM = 6378.137
 """Earth's equatorial radius R_E, km."""
 
 J2_EARTH = 1.08263e-3
-"""Earth's second zonal harmonic J2 (erratum 7: the thesis prints two values; this is the one)."""
+"""Earth's second zonal harmonic J2 (docs/conventions.md, erratum 7: the thesis prints two values;
+this is the one)."""

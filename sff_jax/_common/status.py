@@ -1,5 +1,6 @@
-"""Solver status codes shared by every method (SPEC §4: converged / max iterations / diverged /
-failed, never hidden). Stored as int32 arrays so they pass through `jit` and `vmap`."""
+"""Solver status codes shared by every method (docs/conventions.md, statuses: converged / max
+iterations / diverged / failed / infeasible, never hidden). Stored as int32 arrays so they
+pass through `jit` and `vmap`."""
 
 import enum
 

@@ -1,8 +1,9 @@
-"""Finite-time SDRE with a hard terminal constraint (thesis chapter 5.2, erratum 5).
+"""Finite-time SDRE with a hard terminal constraint (thesis chapter 5.2; docs/methods/fsdre.md).
 
 At every step t_k the SDC system is frozen at X_k and the two-point boundary-value problem of
 Ẋ = A(X_k)X + BU, min ½∫(XᵀQX + UᵀRU)dt, X(t_f) = X_f is solved in closed form with the
-Hamiltonian H = [[A, −BR⁻¹Bᵀ], [−Q, −Aᵀ]] (erratum 5: −Q) and Φ = expm(H(t_f − t_k)):
+Hamiltonian H = [[A, −BR⁻¹Bᵀ], [−Q, −Aᵀ]] (docs/conventions.md, erratum 5: −Q) and
+Φ = expm(H(t_f − t_k)):
 λ_k = Φ₁₂⁻¹(X_f − Φ₁₁X_k) (eq. LAMBDA_TO_CALC), U = −R⁻¹Bᵀλ (eq. Optimal_control).
 
 Conditioning of Φ₁₂ (measured on thesis-fsdre-e015). In km and km/s units the

@@ -1,4 +1,5 @@
-"""Infinite-time LQR tracking on the HCW model (thesis chapter 4, SPEC §6, erratum 6)."""
+"""Infinite-time LQR tracking on the HCW model (thesis chapter 4; docs/methods/lqr.md; the
+feed-forward of docs/conventions.md, erratum 6)."""
 
 import equinox as eqx
 import jax.numpy as jnp
@@ -25,7 +26,8 @@ def hcw_matrix(omega: ScalarLike) -> Float[Array, "6 6"]:
 
 
 class TrackingTarget(eqx.Module):
-    """The final relative orbit as a moving reference X_d(t) (SPEC §5 with the design ω)."""
+    """The final relative orbit as a moving reference X_d(t) (docs/conventions.md, relative-orbit
+    parameters; the design chief's ω)."""
 
     orbit: RelativeOrbitParams
     omega: Scalar
@@ -48,9 +50,9 @@ def weight_matrices(params: ScenarioParams) -> tuple[Float[Array, "6 6"], Float[
 
 
 class LQRTracker(eqx.Module):
-    """U = −K(X − X_d) − Bᵀ(A X_d − Ẋ_d) (thesis eq. LQR_EQN_FINAL with erratum 6: the known
-    term is cancelled through B, BᵀB = I). For the HCW design model X_d is itself an HCW
-    solution, so the feed-forward vanishes and this is pure LQR tracking."""
+    """U = −K(X − X_d) − Bᵀ(A X_d − Ẋ_d) (thesis eq. LQR_EQN_FINAL; docs/conventions.md,
+    erratum 6: the known term is cancelled through B, BᵀB = I). For the HCW design model X_d is
+    itself an HCW solution, so the feed-forward vanishes and this is pure LQR tracking."""
 
     K: Float[Array, "3 6"]
     A: Float[Array, "6 6"]

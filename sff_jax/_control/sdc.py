@@ -2,8 +2,8 @@
 
 The forms, by the name `sdc=` takes (`SDC_FORMS`):
 
-- `"1"`, Method I (eq. SDC_SFF, erratum 3): exact for an eccentric Keplerian chief, A(X)X equals
-  `kepler(t, X, 0)` to round-off.
+- `"1"`, Method I (eq. SDC_SFF; docs/conventions.md, erratum 3): exact for an eccentric Keplerian
+  chief, A(X)X equals `kepler(t, X, 0)` to round-off.
 - `"1-j2"`: Method I plus an SDC factorisation of the differential J2 acceleration (thesis
   section "SDC formulation for J2 perturbation model", eq. J2_MODEL_SDC), so A(X)X equals the
   J2 model `j2(t, X, 0)` to round-off. The thesis' own construction expands J2_MODEL3 in
@@ -15,8 +15,8 @@ The forms, by the name `sdc=` takes (`SDC_FORMS`):
   (`J2_QUADRATURE_POINTS` = 8 nodes: the integrand is analytic in s, and at |ρ| ≤ 1000 km
   about a 10 000 km chief A(X)X matches the J2 model's field to ~1e-15 relative; measured
   in tests/test_controllers.py).
-- `"2"`, Method II with a circular chief (eq. METHOD2_SDC2, erratum 4): ω = sqrt(μ/a³) and
-  r_c = a, time-invariant; exact only on circular chiefs.
+- `"2"`, Method II with a circular chief (eq. METHOD2_SDC2; docs/conventions.md, erratum 4):
+  ω = sqrt(μ/a³) and r_c = a, time-invariant; exact only on circular chiefs.
 - `"2-thesis"`, Method II as printed: the same matrix with the chief's time-varying ν̇(t) and
   r_c(t) of the Keplerian chief. It omits the ν̈ terms and the eccentric-orbit parts of the
   gravity field, so it is exact on no eccentric chief either; the difference from `"2"` shows
@@ -58,11 +58,13 @@ def sdc_form(value: int | str) -> str:
     return name
 
 _X_GUARD_KM = 1e-6
-"""Method II divides by x (σ_x = (r_c/x + 1)σ_y); |x| is kept ≥ 1 mm there (erratum 4)."""
+"""Method II divides by x (σ_x = (r_c/x + 1)σ_y); |x| is kept ≥ 1 mm there
+(docs/conventions.md, erratum 4)."""
 
 
 def psi(xi: ScalarLike) -> Array:
-    """ψ(ξ) = ((1 − ξ)^{-3/2} − 1)/(1.5ξ) (thesis Method I, erratum 3), for ξ < 1.
+    """ψ(ξ) = ((1 − ξ)^{-3/2} − 1)/(1.5ξ) (thesis Method I; docs/conventions.md, erratum 3), for
+    ξ < 1.
 
     Evaluated as (s² + s + 1)/(1.5·√(1−ξ)·(1 + √(1−ξ))) with s = (1−ξ)^{-1/2}, which is the
     same function with no cancellation: smooth through ξ = 0 (ψ(0) = 1) without a series
@@ -75,9 +77,9 @@ def psi(xi: ScalarLike) -> Array:
 
 def sdc_method1(t: ScalarLike, X: HillState, params: DynamicsParams,
                 chief=None) -> Float[Array, "6 6"]:
-    """A(X) of SDC Method I (thesis eq. SDC_SFF with erratum 3: Ẋ = A(X)X + BU, entry (6,6)
-    = 0, r_c⁴ in the x₃, x₅ coefficients of row 2). `chief`: `keplerian_chief(t, params)` if
-    the caller has it already."""
+    """A(X) of SDC Method I (thesis eq. SDC_SFF corrected by docs/conventions.md, erratum 3:
+    Ẋ = A(X)X + BU, entry (6,6) = 0, r_c⁴ in the x₃, x₅ coefficients of row 2). `chief`:
+    `keplerian_chief(t, params)` if the caller has it already."""
     r_c, nu_dot, nu_ddot, _, _ = keplerian_chief(t, params) if chief is None else chief
     mu = params.mu
     x1, x3, x5 = X[0], X[2], X[4]
@@ -99,9 +101,9 @@ def sdc_method1(t: ScalarLike, X: HillState, params: DynamicsParams,
 
 
 def sdc_method2(t: ScalarLike, X: HillState, params: DynamicsParams) -> Float[Array, "6 6"]:
-    """A(X) of SDC Method II (thesis eq. METHOD2_SDC2, erratum 4): circular chief r_c = a,
-    ω = sqrt(μ/a³); σ_z = r_c³/γ, σ_y = 1 − σ_z, σ_x = (r_c/x + 1)σ_y with |x| ≥ 1 mm.
-    `t` is unused (the circular form is time-invariant)."""
+    """A(X) of SDC Method II (thesis eq. METHOD2_SDC2; docs/conventions.md, erratum 4): circular
+    chief r_c = a, ω = sqrt(μ/a³); σ_z = r_c³/γ, σ_y = 1 − σ_z, σ_x = (r_c/x + 1)σ_y with
+    |x| ≥ 1 mm. `t` is unused (the circular form is time-invariant)."""
     del t
     return _method2_matrix(params.a, params.mean_motion, X)
 

@@ -46,8 +46,9 @@ def integral_augmented(A: Float[Array, "6 6"], Q: Float[Array, "6 6"],
 
 class SDRETracker(eqx.Module):
     """U = −K(X)(X − X_d) − Bᵀ(A(X_d)X_d − Ẋ_d), K(X) = R⁻¹BᵀP(X) from the CARE of the SDC
-    matrix A(X) (thesis eqs. 24–26). The feed-forward is erratum 6's known-term cancellation
-    applied to the SDC model; `feedforward=False` gives the thesis' eq. 26 as printed.
+    matrix A(X) (thesis eqs. 24–26). The feed-forward is the known-term cancellation of LQR
+    tracking (docs/conventions.md, erratum 6) applied to the SDC model; `feedforward=False`
+    gives the thesis' eq. 26 as printed.
 
     With `Q_I` (3×3, set by `integral=True` in `sdre_tracker`) the control gains integral
     action, U = −K_P(X)(X − X_d) − K_I(X)∫(r − r_d)dt (thesis eq. 27 on the position error,
@@ -105,8 +106,8 @@ def sdre_tracker(params: ScenarioParams, sdc: int | str = "1", feedforward: bool
                  integral_weight: float | None = None) -> SDRETracker:
     """The chapter-5.1 controller with Q = q·I₆, R = r·I₃, its SDC model (`sdc`, one of
     `SDC_FORMS`) on the design chief (`design="nominal"`) or on the real plant's chief
-    (`"plant"`). The tracked orbit is the scenario's either way (the design chief's mean motion,
-    SPEC §5).
+    (`"plant"`). The tracked orbit is the scenario's either way (the design chief's mean motion;
+    docs/conventions.md, relative-orbit parameters).
 
     `integral=True` adds integral action on the position error with Q_I = w·I₃, w =
     `integral_weight` (q's units per s²). The thesis states no integral weight; the default is

@@ -21,7 +21,7 @@ def j2_acceleration(r: Vector3, mu: ScalarLike, j2: ScalarLike, r_e: ScalarLike)
     """J2 zonal perturbation (km/s²) at ECI position `r` (km).
 
     The gradient of −(μ/r)(R_E/r)² J2 P₂(Z/r) with P₂(s) = (3s² − 1)/2 (thesis section
-    "J2 Perturbation model", erratum 7: the printed P₂ has +1).
+    "J2 Perturbation model"; docs/conventions.md, erratum 7: the printed P₂ has +1).
     """
     r2 = dot3(r, r)
     s2 = r[2] ** 2 / r2

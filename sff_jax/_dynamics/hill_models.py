@@ -1,4 +1,4 @@
-"""Relative dynamics in the chief's Hill frame: SPEC §3 models 1–3.
+"""Relative dynamics in the chief's Hill frame: models 1–3 (docs/models.md).
 
 All share the signature `f(t, X, U, params) -> Ẋ` with X the Hill state [x, ẋ, y, ẏ, z, ż]
 (km, km/s), U the control acceleration (km/s², Hill frame), t the time since ν = ν0 (s) and
@@ -43,9 +43,9 @@ def keplerian_chief(t: ScalarLike, params: DynamicsParams) -> tuple[Scalar, Scal
 
 
 def kepler_acceleration_components(chief, X, params: DynamicsParams):
-    """Free acceleration of model 2 (thesis EQN_SFF with erratum 2), km/s², as the tuple
-    (a_x, a_y, a_z) from the Hill-state components `X` = (x, ẋ, y, ẏ, z, ż) (any sequence of
-    six arrays of one shape) and the chief quantities of `keplerian_chief`.
+    """Free acceleration of model 2 (thesis EQN_SFF; docs/conventions.md, erratum 2), km/s², as
+    the tuple (a_x, a_y, a_z) from the Hill-state components `X` = (x, ẋ, y, ẏ, z, ż) (any
+    sequence of six arrays of one shape) and the chief quantities of `keplerian_chief`.
 
     Written component by component, with no stacking, so it broadcasts over any trailing batch
     axes and a compiled loop over many scenarios at once stays a flat elementwise kernel. The
@@ -84,7 +84,8 @@ def _kepler_acceleration(chief, X: HillState, params: DynamicsParams) -> Vector3
 
 
 def kepler(t: ScalarLike, X: HillState, U: Control, params: DynamicsParams) -> HillState:
-    """Model 2, nonlinear relative motion about a Keplerian chief (thesis EQN_SFF, erratum 2).
+    """Model 2, nonlinear relative motion about a Keplerian chief (thesis EQN_SFF;
+    docs/conventions.md, erratum 2).
 
     ẍ = 2ν̇ẏ + ν̈y + ν̇²x − μ(r_c+x)/r_d³ + μ/r_c² + a_x, ÿ = −2ν̇ẋ − ν̈x + ν̇²y − μy/r_d³ + a_y,
     z̈ = −μz/r_d³ + a_z, with ν(t) exact from Kepler's equation. The gravity difference is

@@ -1,4 +1,4 @@
-"""The four dynamics models of SPEC §3 behind one interface.
+"""The four dynamics models (docs/models.md) behind one interface.
 
 A `Model` is a stateless `equinox.Module` (so it can be passed through `eqx.filter_jit` as a
 static argument) bundling a vector field `f(t, x, U, params)` on its own state with the maps
@@ -30,7 +30,7 @@ class Model(eqx.Module):
     `initial_state` / `to_hill` when the model's state is not the Hill state. Parameters of
     the model's own (a drag coefficient) are dataclass fields: JAX arrays among them are pytree
     leaves, so solves vmap over them and differentiate with respect to them. Every solver,
-    simulator and sweep takes such a model (see "Writing your own model" in the README).
+    simulator and sweep takes such a model (docs/user-models.md).
     """
 
     name: ClassVar[str] = "custom"

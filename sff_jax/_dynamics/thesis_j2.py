@@ -14,9 +14,9 @@ how far each is from it (`tests/test_thesis_j2.py`):
   the thesis' approximation (the deputy's components are in the deputy's own Hill frame), and
   J2_MODEL1 as printed also has a sign and a factor wrong (below).
 
-Derivation (the check of the printed signs). With the corrected P₂(s) = (3s² − 1)/2 (SPEC §7,
-erratum 7) the J2 part of the potential is U = −(μ/r)(R_e/r)² J2 P₂(s), s = Z/r = sin i sin θ
-(the sine of the geocentric latitude). Its gradient, a_J2 = ∇U, has
+Derivation (the check of the printed signs). With the corrected P₂(s) = (3s² − 1)/2
+(docs/conventions.md, erratum 7) the J2 part of the potential is U = −(μ/r)(R_e/r)² J2 P₂(s),
+s = Z/r = sin i sin θ (the sine of the geocentric latitude). Its gradient, a_J2 = ∇U, has
 
 - radial part ∂U/∂r = (3μR_e²J2/(2r⁴))(3s² − 1) = −(3μR_e²J2/r⁴)(½ − (3/2) sin²i sin²θ);
 - transverse part (∂U/∂s)(k̂ − s r̂)/r = −(3μR_e²J2/r⁴) s (k̂ − s r̂), whose along-track and
@@ -62,8 +62,9 @@ def hill_j2_acceleration(r: ScalarLike, i: ScalarLike, theta: ScalarLike, mu: Sc
 
     **Returns:** shape (3,) + the inputs' broadcast shape: the components along the satellite's
     own radial, along-track and orbit-normal axes. It is exact: the gradient of the J2
-    potential with P₂(s) = (3s² − 1)/2 (erratum 7) resolved in that frame (module docstring);
-    the thesis prints it correctly, with r_c standing for the satellite's own radius.
+    potential with P₂(s) = (3s² − 1)/2 (docs/conventions.md, erratum 7) resolved in that frame
+    (module docstring); the thesis prints it correctly, with r_c standing for the satellite's
+    own radius.
     """
     sin_i, cos_i = jnp.sin(i), jnp.cos(i)
     sin_t, cos_t = jnp.sin(theta), jnp.cos(theta)

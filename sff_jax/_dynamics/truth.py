@@ -1,4 +1,4 @@
-"""SPEC §3 model 4: the inertial truth plant.
+"""Model 4, the inertial truth plant (docs/models.md, inertial truth).
 
 State (12,) = [r_c, v_c, δr, δv]: the chief's ECI position and velocity (km, km/s) and the
 deputy's ECI position and velocity relative to the chief (δ = deputy − chief). Carrying the

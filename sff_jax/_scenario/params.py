@@ -44,7 +44,8 @@ class DynamicsParams(eqx.Module):
 
 
 class RelativeOrbitParams(eqx.Module):
-    """Relative-orbit parameters of SPEC §5 (thesis eqns eqnsf–eqnsl); θ in radians."""
+    """Relative-orbit parameters (docs/conventions.md, relative-orbit parameters; thesis eqns
+    eqnsf–eqnsl); θ in radians."""
 
     rho: Scalar
     """Size ρ, km."""

@@ -1,4 +1,4 @@
-"""Canonical scenario presets (SPEC §8): the thesis' experiments by name.
+"""Canonical scenario presets (docs/scenario-file.md, presets): the thesis' experiments by name.
 
 Every thesis preset uses μ = 398601 km³/s², ν₀ = 10°, Ω = ω = 0, Δt = 1 s.
 """
@@ -68,7 +68,7 @@ def _build() -> dict[str, Scenario]:
 
 
 PRESETS: dict[str, Scenario] = _build()
-"""Every preset of SPEC §8 by its canonical name."""
+"""Every preset (docs/scenario-file.md, presets) by its canonical name."""
 
 
 def get_scenario(name: str) -> Scenario:

@@ -1,4 +1,5 @@
-"""Relative-orbit parameters → Hill state (SPEC §5; thesis eqns eqnsf–eqnsl, erratum 1)."""
+"""Relative-orbit parameters → Hill state (docs/conventions.md, relative-orbit parameters;
+thesis eqns eqnsf–eqnsl, corrected as in docs/conventions.md, erratum 1)."""
 
 import jax
 import jax.numpy as jnp
@@ -13,7 +14,7 @@ def relative_orbit_state(orbit: RelativeOrbitParams, t: ScalarLike,
 
     With φ = ωt + θ (ω = sqrt(μ/a³), rad/s):
     x = ρ sin φ + a, y = 2ρ cos φ − 1.5ω a t + b, z = mρ sin φ + 2nρ cos φ and their exact time
-    derivatives. Erratum 1: the printed ẋ = ρ cos φ misses the factor ω.
+    derivatives. The printed ẋ = ρ cos φ misses the factor ω (docs/conventions.md, erratum 1).
     This is the general solution of the HCW equations (thesis LINEAR_EOM) with no drift.
     """
     phi = omega * t + orbit.theta
@@ -46,8 +47,9 @@ def relative_orbit_rate(orbit: RelativeOrbitParams, t: ScalarLike,
 
 
 def separation_error_pct(position, target_position):
-    """%ρ_e of SPEC §4: (ρ − ρ_d)/ρ_d·100, with ρ = |(x, y, z)| of `position` and ρ_d of
-    `target_position` (km; the three components on the leading axis, any trailing batch axes).
+    """%ρ_e (docs/conventions.md, what a solve reports): (ρ − ρ_d)/ρ_d·100, with ρ = |(x, y, z)|
+    of `position` and ρ_d of `target_position` (km; the three components on the leading axis,
+    any trailing batch axes).
 
     A percentage of ρ_d is undefined for a rendezvous or co-location target (ρ_d = 0): it is NaN
     there (JSON `null`), and the MPSP/G-MPSP stopping rule then relies on the position

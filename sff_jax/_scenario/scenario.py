@@ -1,4 +1,4 @@
-"""Scenarios: the validated, host-side description of one transfer (SPEC §4, §9).
+"""Scenarios: the validated, host-side description of one transfer (docs/scenario-file.md).
 
 A `Scenario` is checked once, when it is built, with one message per bad field that names the
 field by its scenario-file key and the rule it breaks. `Scenario.params()` turns it into the
@@ -75,7 +75,8 @@ class ChiefElements:
 
 @dataclass(frozen=True)
 class RelativeOrbit:
-    """Relative-orbit parameters of SPEC §5 (km, degrees, dimensionless slopes m, n)."""
+    """Relative-orbit parameters (docs/conventions.md, relative-orbit parameters): km, degrees,
+    dimensionless slopes m, n."""
 
     rho_km: float
     theta_deg: float
@@ -138,7 +139,7 @@ class Scenario:
     Units: km, s, degrees. `j2` switches J2 on (value `J2_EARTH`) for the plant and the J2-aware
     models. `q_weight`, `r_weight` give Q = q·I₆ and R = r·I₃ (thesis: Q = I₆, R = 1e9·I₃).
     A chief whose perigee is below the Earth's surface is refused unless
-    `allow_subsurface_perigee` is set (erratum 9).
+    `allow_subsurface_perigee` is set (docs/conventions.md, erratum 9).
     """
 
     chief: ChiefElements

@@ -1,4 +1,5 @@
-"""Scenario files (TOML, SPEC §9): read, check every key, build a `Scenario`; and write one."""
+"""Scenario files (TOML; docs/scenario-file.md): read, check every key, build a `Scenario`; and
+write one."""
 
 import math
 import tomllib
@@ -48,7 +49,8 @@ def _keys(table: dict, path: str, required: tuple[str, ...], optional: tuple[str
 
 
 def scenario_from_mapping(doc: dict, name: str = "custom") -> Scenario:
-    """Build a `Scenario` from a parsed scenario document (the TOML layout of SPEC §9).
+    """Build a `Scenario` from a parsed scenario document (the TOML layout of
+    docs/scenario-file.md).
 
     Raises `ScenarioError` naming the first bad key: unknown, missing, wrong type, NaN or out of
     range.
@@ -101,7 +103,8 @@ def scenario_from_mapping(doc: dict, name: str = "custom") -> Scenario:
 
 
 def load_scenario(path: str | Path) -> Scenario:
-    """Read a scenario TOML file (SPEC §9). Raises `ScenarioError` with the file and key named."""
+    """Read a scenario TOML file (docs/scenario-file.md). Raises `ScenarioError` with the file
+    and key named."""
     if not str(path).strip():
         raise ScenarioError("scenario file name is empty (an unset shell variable?)")
     path = Path(path)

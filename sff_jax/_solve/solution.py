@@ -1,4 +1,5 @@
-"""What every solve returns (SPEC §4), and the truth-plant re-simulation that scores it."""
+"""What every solve returns (docs/conventions.md, what a solve reports), and the truth-plant
+re-simulation that scores it."""
 
 import equinox as eqx
 import jax.numpy as jnp
@@ -64,8 +65,8 @@ class Solution(eqx.Module):
 
 
 def rho_error_pct(final: Float[Array, "6"], target: Float[Array, "6"]) -> Array:
-    """%ρ_e of SPEC §4: ρ the separation |(x, y, z)|; NaN for a target with ρ_d = 0
-    (`separation_error_pct`)."""
+    """%ρ_e (docs/conventions.md, what a solve reports): ρ the separation |(x, y, z)|; NaN for a
+    target with ρ_d = 0 (`separation_error_pct`)."""
     return separation_error_pct(final[0::2], target[0::2])
 
 
@@ -78,11 +79,11 @@ def score(method: str, params: ScenarioParams, controls, states, status, iterati
           history: dict | None = None, info: dict | None = None,
           truth_states=None, verify: bool = True, plant=None) -> Solution:
     """Build the `Solution` of a control history: re-simulate it on the truth plant (the real
-    plant's chief, `params.plant`) and compute the SPEC §4 metrics. `truth_states` skips the
-    re-simulation when the method already ran on the truth plant under these controls;
-    `verify=False` skips it altogether (truth states, terminal error and %ρ_e are then NaN:
-    for timing the solver alone). `plant`: the model re-simulated (default the inertial truth;
-    `default_plant` of the method's model)."""
+    plant's chief, `params.plant`) and compute the metrics (docs/conventions.md, what a solve
+    reports). `truth_states` skips the re-simulation when the method already ran on the truth
+    plant under these controls; `verify=False` skips it altogether (truth states, terminal error
+    and %ρ_e are then NaN: for timing the solver alone). `plant`: the model re-simulated
+    (default the inertial truth; `default_plant` of the method's model)."""
     if not verify:
         truth_states = jnp.full(states.shape[:-1] + (6,), jnp.nan)
     elif truth_states is None:

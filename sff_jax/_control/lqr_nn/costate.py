@@ -10,14 +10,15 @@ rank-one left side it is, exactly, W_c = W_p + φ(λ₂ᵗ − W_pᵀφ)ᵀ/(φ�
 
 Two posings of the costate step (static `posing`):
 
-- ``"thesis"``: the chapter-8 Hamiltonian H = ½(eᵀQe + UᵀRU) + λᵀ(AX + BU + d̂) (erratum 9:
-  UᵀRU), λ̇ = −Qe − (A + ∂d̂/∂X)ᵀλ. For a frozen disturbance its fixed point is the
-  infinite-horizon affine costate λ₂ = −A_cl^{−T}P d̂, reached at the closed loop's own rate
-  (hundreds of seconds): a lag the thesis' transfer cannot afford.
+- ``"thesis"``: the chapter-8 Hamiltonian H = ½(eᵀQe + UᵀRU) + λᵀ(AX + BU + d̂)
+  (docs/conventions.md, erratum 9: UᵀRU), λ̇ = −Qe − (A + ∂d̂/∂X)ᵀλ. For a frozen disturbance
+  its fixed point is the infinite-horizon affine costate λ₂ = −A_cl^{−T}P d̂, reached at the
+  closed loop's own rate (hundreds of seconds): a lag the thesis' transfer cannot afford.
 - ``"cancel"`` (default): the control cost is counted from the control that cancels the
   identified disturbance through B, U = −Bᵀd̂ + V, ∫VᵀRV — the same known-term cancellation as
-  LQR tracking (erratum 6), now with NN2's estimate. Then λ₂ = BRd̂_acc + NN1, and NN1 is
-  trained on the costate step of the compensated model (d̂ − BBᵀd̂ = 0).
+  LQR tracking (docs/conventions.md, erratum 6), now with NN2's estimate. Then
+  λ₂ = BRd̂_acc + NN1, and NN1 is trained on the costate step of the compensated model
+  (d̂ − BBᵀd̂ = 0).
 """
 
 import equinox as eqx
