@@ -190,6 +190,30 @@ def test_a_failed_start_leaves_no_directory(tmp_path, monkeypatch):
     assert len(read_sweep(str(out))) == 5
 
 
+def test_a_failure_while_launching_a_chunk_keeps_the_chunk_already_solved(tmp_path,
+                                                                           monkeypatch, whole):
+    """The sweep writes chunk k while chunk k + 1 solves: a failure launching k + 1 (here the
+    second chunk's set-up) still writes chunk k, and `resume` finishes the sweep."""
+    import sff_jax._batch.sweep as sweep
+
+    real, calls = sweep.table_params, []
+
+    def fails_second(*args, **kwargs):
+        calls.append(1)
+        if len(calls) == 2:
+            raise MemoryError("host memory ran out building chunk 1")
+        return real(*args, **kwargs)
+
+    out = tmp_path / "cut"
+    monkeypatch.setattr(sweep, "table_params", fails_second)
+    with pytest.raises(MemoryError):
+        _sweep(out)
+    assert sorted(p.name for p in out.glob("chunk-*.parquet")) == ["chunk-00000.parquet"]
+    monkeypatch.undo()
+    _sweep(out, resume=True)
+    assert read_sweep(str(out)).equals(whole[1])
+
+
 def test_chunk_larger_than_the_sweep_is_cut_to_it(tmp_path):
     record = _sweep(tmp_path / "big", axes={"e": "0:0.1:2"}, chunk=1_000_000_000)
     assert record["chunk"] == 2 and record["chunks"] == 1

@@ -73,7 +73,15 @@ MANY_AXES = {"chief.e": "0.05:0.25:3", "chief.i_deg": "10:50:2", "chief.a_km": "
     (BASE, {"plant.a_km": "10000:11000:3", "chief.e": "0:0.2:2"}, None),
     (WITH_PLANT, {"plant_e": "0:0.1:3", "chief.a_km": "11000:12000:2", "model.mu_km3_s2":
                   "398600:398601:2"}, "both"),
-], ids=["many-axes", "plant-axis", "plant-section"])
+    # a partial [plant] (e only: its a follows the chief's axis), J2 from the table
+    (BASE.replace(plant=PlantOverride(e=0.1)), {"chief.a_km": "9000:12000:3",
+                                                "chief.e": "0:0.2:2"}, "both"),
+    # a ball limit, the other angles, the initial orbit and the state weight
+    (BASE.replace(limits=sj.Limits(u_max_km_s2=2e-5, norm="ball")),
+     {"chief.raan_deg": "0:90:2", "chief.argp_deg": "10:30:2", "chief.nu0_deg": "0:180:2",
+      "deputy.initial.rho_km": "0.5:2:2", "deputy.initial.m": "0.5:1.5:2",
+      "weights.q": "0:2:2", "limits.u_max_km_s2": "1e-5:3e-5:2"}, "on"),
+], ids=["many-axes", "plant-axis", "plant-section", "partial-plant", "ball-angles"])
 def test_batched_params_equal_the_scenario_path_bit_for_bit(base, axes, j2):
     table = sweep_table(axes, j2=j2)
     n = table["scenario"].size

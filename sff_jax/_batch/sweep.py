@@ -34,7 +34,6 @@ writer, damaged chunks recomputed) are `sff_jax._batch.sweep_dir`'s.
 
 import contextlib
 import dataclasses
-import functools
 import hashlib
 import json
 import math
@@ -311,31 +310,33 @@ def check_table(base: Scenario, table: dict[str, np.ndarray]) -> Scenario:
     return template
 
 
-def _plant_setter(template: Scenario, key: str):
+def _plant_setter(key: str):
     field = {"plant.a_km": "a", "plant.e": "e"}[key]
     return lambda p, v: eqx.tree_at(lambda q: getattr(q.plant, field), p, v)
 
 
-@functools.lru_cache(maxsize=8)
 def _host_params(template: Scenario) -> ScenarioParams:
-    """`template.params()` as NumPy scalars, made once: building a chunk's params then runs no
-    JAX operation (one would wait behind the solve in flight)."""
+    """`template.params()` as NumPy scalars: made once per sweep, so that building a chunk's
+    params runs no JAX operation (one would wait behind the solve in flight)."""
     return jax.tree.map(lambda leaf: np.asarray(leaf, dtype=np.float64), template.params())
 
 
 def table_params(template: Scenario, table: dict[str, np.ndarray], rows: slice,
-                 size: int | None = None) -> ScenarioParams:
+                 size: int | None = None, *, host: ScenarioParams | None = None
+                 ) -> ScenarioParams:
     """The `ScenarioParams` of `rows` of `table` as NumPy arrays with a leading batch axis,
     built with array operations from `template` (row 0's scenario, `check_table`) and the
     key setters of `sff_jax.params_with`; equal bit for bit to `stack_params` of the rows'
-    scenarios (tested). `size`: pad to this many rows with copies of the last one."""
+    scenarios (tested). `size`: pad to this many rows with copies of the last one; `host`:
+    `_host_params(template)`, if already made."""
     n = rows.stop - rows.start
     size = n if size is None else size
     take = np.minimum(np.arange(rows.start, rows.start + size), rows.stop - 1)
-    params = jax.tree.map(lambda leaf: np.full(size, leaf), _host_params(template))
+    host = _host_params(template) if host is None else host
+    params = jax.tree.map(lambda leaf: np.full(size, leaf), host)
     for column, values in table.items():
         if column in AXES:
-            set_ = (_plant_setter(template, column) if column.startswith("plant.")
+            set_ = (_plant_setter(column) if column.startswith("plant.")
                     else key_setter(template, column))
             params = set_(params, np.asarray(values, dtype=np.float64)[take])
     if J2_COLUMN in table:
@@ -638,21 +639,31 @@ def run_sweep(base: Scenario, table: dict[str, np.ndarray], out_dir: str, *, met
         # (asynchronously) before the host converts and writes the last results, so host
         # work overlaps the device's; at most two chunks are held at a time.
         pending = None
+
+        def write(j, rows_j, results):
+            nonlocal written, done
+            n = rows_j.stop - rows_j.start  # the padded rows are dropped
+            columns = ({k: v[rows_j] for k, v in table.items()}
+                       | {k: v[:n] for k, v in solution_columns(results).items()})
+            _write_parquet(chunk_path(out_dir, j), columns, tag)
+            written += 1
+            done += n
+            bar.update(done)
+
+        host = _host_params(template)
         for i in [*todo, None]:
             launched = None
             if i is not None:
                 rows = _chunk_rows(i, chunk, n_rows)
-                launched = (i, rows, solver(_device_layout(table_params(template, table, rows,
-                                                                        chunk))))
+                try:
+                    launched = (i, rows, solver(_device_layout(
+                        table_params(template, table, rows, chunk, host=host))))
+                except BaseException:
+                    if pending is not None:  # keep the chunk already solved
+                        write(*pending)
+                    raise
             if pending is not None:
-                j, rows_j, sol = pending
-                n = rows_j.stop - rows_j.start  # the padded rows are dropped
-                columns = ({k: v[rows_j] for k, v in table.items()}
-                           | {k: v[:n] for k, v in solution_columns(sol).items()})
-                _write_parquet(chunk_path(out_dir, j), columns, tag)
-                written += 1
-                done += n
-                bar.update(done)
+                write(*pending)
             pending = launched
         bar.close()
     except BaseException:

@@ -7,7 +7,7 @@ XLA reports for the compiled programs (`Compiled.memory_analysis()`: arguments, 
 temporaries), measured over every model at N = 100 and 200 (one scenario, and batches of 8 and
 64) and checked against XLA's figure by `tests/test_bad_inputs.py`; a fixed allowance covers the
 program itself, JAX's runtime and the Python process. A
-sweep also keeps every row on the host (its inputs, its validated scenario and its results).
+sweep keeps its input table on the host and reads every row's results back for its summary.
 
 The limit is the memory the operating system reports as available (`MemAvailable` in
 /proc/meminfo; the physical memory elsewhere). `SFF_JAX_MEMORY_LIMIT_GB` sets it explicitly
@@ -35,10 +35,11 @@ own (sparse KKT factorisation), an allowance rather than a measurement."""
 FIXED_BYTES = 512 * 2**20
 """Allowance for the compiled program, JAX's runtime and the Python process (bytes)."""
 
-HOST_BYTES_PER_ROW = 1_000
+HOST_BYTES_PER_ROW = 4_000
 """Host memory one sweep row needs: its table entries, and its result row when the merged
-directory is read back for the summary (chunks in flight are `solve_bytes`'; no per-row
-Python objects are kept)."""
+directory is read back for the summary (the Arrow tables and the sorted pandas frame, some
+30 columns, at once). Chunks in flight are `solve_bytes`'; no per-row Python objects are
+kept."""
 
 
 class ResourceError(ValueError):
