@@ -41,32 +41,9 @@ for batch in $BATCHES; do
 done
 
 echo "== sweep: MPSP-RK4, chief e $E_AXIS x final rho $RHO_AXIS, N = $N, chunk $CHUNK"
-cat > "$OUT/base.toml" <<EOF
-[chief]
-a_km = 10000.0
-e = 0.15
-i_deg = 0.0
-raan_deg = 0.0
-argp_deg = 0.0
-nu0_deg = 10.0
-[deputy.initial]
-rho_km = 0.5
-theta_deg = 45.0
-a_km = 0.0
-b_km = 0.0
-m = 1.0
-n = 0.0
-[deputy.final]
-rho_km = 5.0
-theta_deg = 60.0
-a_km = 0.0
-b_km = 0.0
-m = 1.5
-n = 0.0
-[transfer]
-tf_s = $N.0
-dt_s = 1.0
-EOF
+# thesis-mpsp-ecc as a scenario file, with t_f = N s (Δt = 1 s)
+sff-jax scenarios show thesis-mpsp-ecc --toml \
+    | sed -e "s/^tf_s = .*/tf_s = $N.0/" -e "s/^dt_s = .*/dt_s = 1.0/" > "$OUT/base.toml"
 start=$(date +%s.%N)
 sff-jax sweep --method mpsp --scenario-file "$OUT/base.toml" --axis "chief.e=$E_AXIS" \
     --axis "deputy.final.rho_km=$RHO_AXIS" --chunk "$CHUNK" --out "$OUT/sweep" --json \

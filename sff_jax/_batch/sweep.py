@@ -429,11 +429,8 @@ def result_arrays(sol: Solution) -> dict[str, jax.Array]:
     }
 
 
-def solution_columns(results) -> dict[str, np.ndarray]:
-    """The per-scenario result columns (NumPy) of a chunk: `result_arrays`' dict, or a
-    batched `Solution`."""
-    if isinstance(results, Solution):
-        results = result_arrays(results)
+def solution_columns(results: dict[str, jax.Array]) -> dict[str, np.ndarray]:
+    """The per-scenario result columns (NumPy) of a chunk from its `result_arrays`."""
     columns = {key: np.asarray(v) for key, v in results.items()}
     status = columns.pop("status")
     return {"status": _STATUS_LABELS[status], "converged": status == Status.CONVERGED,
