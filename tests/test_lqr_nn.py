@@ -101,8 +101,12 @@ def test_batch_over_scenarios_and_hyperparameters_equals_single_runs():
     runs = jax.vmap(lambda st: simulate_lqr_nn(p, st))(stacked)
     for k, st in enumerate(settings):
         one = simulate_lqr_nn(p, st)
-        np.testing.assert_allclose(np.asarray(runs.weights[k]), np.asarray(one.weights),
-                                   rtol=1e-10, atol=1e-20)
+        # The weights start at 0 and cross it as they learn, so they are compared against
+        # their scale, not element by element: the batched run sums in another order, and
+        # online training carries those ulps to up to 1.8e-10 (jax 0.10.2) and 2.9e-10 (jax
+        # 0.7.2) of a small element; against the largest weight they are 0.8e-11 and 1.1e-11.
+        want = np.asarray(one.weights)
+        assert np.max(np.abs(np.asarray(runs.weights[k]) - want)) <= 1e-10 * np.abs(want).max()
 
 
 def test_sweep_plant_axes_and_j2_reach_the_plant():

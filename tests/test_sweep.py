@@ -288,8 +288,10 @@ def test_multi_process_sweep_writes_exactly_the_rows_of_one_process(tmp_path, pr
         assert "6/6 converged" in stdout  # every process summarises the merged directory
     for i, (_, stderr) in enumerate(results):
         mine = [c for c in range(3) if c % processes == i]
-        bar = [line for line in stderr.replace("\r", "\n").splitlines() if "scenarios" in line]
-        assert bar and bar[-1].split()[1] == f"{2 * len(mine)}/{2 * len(mine)}", bar
+        assert "\r" not in stderr  # not a terminal: the bar is written as lines
+        bar = [line for line in stderr.splitlines() if "scenarios" in line]  # N/s or s/N
+        assert bar and bar[-1].startswith(f"process {i}/{processes}:"), bar
+        assert f" {2 * len(mine)}/{2 * len(mine)} [" in bar[-1], bar
     meta = json.loads((out / "_metadata.json").read_text())
     assert meta["process_count"] == processes and meta["process_index"] == 0
     one, many = read_sweep(str(tmp_path / "one")), read_sweep(str(out))

@@ -39,8 +39,6 @@ import json
 import math
 import os
 import re
-import sys
-import time
 
 import equinox as eqx
 import jax
@@ -67,6 +65,7 @@ from sff_jax._common.constants import J2_EARTH, R_EARTH_KM
 from sff_jax._common.status import Status
 from sff_jax._runtime.distributed import barrier
 from sff_jax._runtime.environment import environment
+from sff_jax._runtime.progress import progress_bar
 from sff_jax._runtime.resources import HOST_BYTES_PER_ROW, check_fits, solve_bytes
 from sff_jax._scenario.keys import key_setter
 from sff_jax._scenario.params import ScenarioParams
@@ -491,37 +490,6 @@ def table_digest(table: dict[str, np.ndarray]) -> str:
     return h.hexdigest()[:16]
 
 
-class Progress:
-    """A one-line progress bar on stderr: scenarios done, scenarios/s, ETA."""
-
-    def __init__(self, total: int, stream=sys.stderr, enabled: bool = True):
-        self.total, self.stream, self.enabled = total, stream, enabled
-        self.t0 = time.perf_counter()
-        self.done_at_start = None
-
-    def update(self, done: int) -> None:
-        if not self.enabled:
-            return
-        if self.done_at_start is None:
-            self.done_at_start, self.t0 = done, time.perf_counter()
-            return
-        elapsed = time.perf_counter() - self.t0
-        rate = (done - self.done_at_start) / elapsed if elapsed > 0 else float("nan")
-        eta = (self.total - done) / rate if rate > 0 else float("nan")
-        width = 30
-        filled = int(width * done / max(self.total, 1))
-        bar = "#" * filled + "-" * (width - filled)
-        eta_s = "--" if not math.isfinite(eta) else f"{int(eta // 60)}m{int(eta % 60):02d}s"
-        self.stream.write(f"\r[{bar}] {done}/{self.total} scenarios  {rate:8.1f} scen/s  "
-                          f"ETA {eta_s}  ")
-        self.stream.flush()
-
-    def close(self) -> None:
-        if self.enabled:
-            self.stream.write("\n")
-            self.stream.flush()
-
-
 def _options_record(options: dict) -> dict:
     return {k: (v if isinstance(v, str | int | float) else repr(v)) for k, v in options.items()}
 
@@ -629,9 +597,10 @@ def run_sweep(base: Scenario, table: dict[str, np.ndarray], out_dir: str, *, met
                 os.remove(path)
                 todo.append(i)
         sizes = {i: _chunk_rows(i, chunk, n_rows).stop - i * chunk for i in mine}
-        bar = Progress(sum(sizes.values()), enabled=progress)
         done = sum(n for i, n in sizes.items() if i not in todo)
-        bar.update(done)
+        bar = progress_bar(sum(sizes.values()), initial=done, enabled=progress,
+                           desc=f"process {jax.process_index()}/{jax.process_count()}"
+                           if jax.process_count() > 1 else None)
         # One chunk in flight while the previous one is written: the solve is dispatched
         # (asynchronously) before the host converts and writes the last results, so host
         # work overlaps the device's; at most two chunks are held at a time.
@@ -645,7 +614,7 @@ def run_sweep(base: Scenario, table: dict[str, np.ndarray], out_dir: str, *, met
             _write_parquet(chunk_path(out_dir, j), columns, tag)
             written += 1
             done += n
-            bar.update(done)
+            bar.update(n)
 
         host = _host_params(template)
         for i in [*todo, None]:

@@ -5,6 +5,10 @@ Exit statuses (`EXIT_*`): 0 when every solve of the command converged; 3 when an
 input, which is refused before any compute with one line, `sff-jax: error: ...`, naming the key
 or flag and the rule. `--json` prints exactly one JSON document (RFC 8259) on stdout: NaN and
 ±infinity, which JSON cannot hold, are written as `null`.
+
+Only the commands that compute import JAX: `main` builds in full just the parser of the command
+it was given (`build_parser(only=...)`), so `sff-jax`, `sff-jax --help`, `--version` and
+`sff-jax scenarios` answer without it.
 """
 
 import argparse
@@ -13,9 +17,6 @@ import math
 import os
 import sys
 
-from sff_jax._batch.sweep_dir import CSV_FILE
-from sff_jax._dynamics.model import MODELS
-from sff_jax._runtime.compile_cache import enable_compilation_cache
 from sff_jax._runtime.resources import ResourceError, check_solve_fits
 from sff_jax._scenario.presets import DEFAULT_SCENARIO, PRESETS, get_scenario
 from sff_jax._scenario.scenario import Scenario, ScenarioError
@@ -111,6 +112,8 @@ def _add_solver_args(parser: argparse.ArgumentParser,
                      model_default: str = "the most accurate one, truth; j2 or kepler for "
                      "ipopt") -> None:
     """The per-method options shared by `solve`, `sweep` and `grad`."""
+    from sff_jax._dynamics.model import MODELS
+
     parser.add_argument("--model", choices=list(MODELS), default=None,
                         help="model the method optimises on / the closed loop runs on "
                         f"(default: {model_default})")
@@ -201,6 +204,7 @@ def _cmd_simulate(args) -> int:
     import jax.numpy as jnp
     import numpy as np
 
+    from sff_jax._dynamics.model import MODELS
     from sff_jax._dynamics.simulate import (
         MAX_DRIFT_ORBITS,
         drift_orbits,
@@ -302,7 +306,11 @@ def _cmd_solve(args) -> int:
 
         if model not in IPOPT_MODELS:
             raise UsageError(f"--method ipopt supports --model {', '.join(IPOPT_MODELS)}")
-    timed = solve_timed(scenario, args.method, max_iter=args.max_iter, **options)
+    from sff_jax._runtime.progress import SolvePhases
+
+    with SolvePhases(f"{args.method} on {scenario.name}", enabled=not args.quiet) as phases:
+        timed = solve_timed(scenario, args.method, max_iter=args.max_iter,
+                            on_phase=phases.phase, **options)
     sol = timed.solution
     if args.controls_out:
         _write_controls_csv(args.controls_out, sol.ts, sol.controls)
@@ -381,10 +389,12 @@ def _cmd_compare(args) -> int:
             import casadi  # noqa: F401
         except ImportError:
             raise UsageError("method ipopt needs CasADi: pip install 'sff_jax[peer]'") from None
+    from sff_jax._runtime.progress import SolvePhases
+
     rows = []
     for m in methods:
-        print(f"solving {scenario.name} with {m} ...", file=sys.stderr, flush=True)
-        timed = solve_timed(scenario, m)
+        with SolvePhases(f"{m} on {scenario.name}", enabled=not args.quiet) as phases:
+            timed = solve_timed(scenario, m, on_phase=phases.phase)
         sol = timed.solution
         rows.append({
             "method": m, "model": default_model(m, scenario),
@@ -475,6 +485,8 @@ def _cmd_sweep(args) -> int:
         raise UsageError(str(err)) from None
     stats = summary(df, args.success_km)
     if args.csv and first:
+        from sff_jax._batch.sweep_dir import CSV_FILE
+
         df.to_csv(os.path.join(args.out, CSV_FILE), index=False)
     figures = []
     if args.plot and first:
@@ -595,17 +607,11 @@ def _cmd_grad(args) -> int:
     return code
 
 
-def build_parser() -> argparse.ArgumentParser:
-    """The `sff-jax` argument parser."""
-    parser = _Parser(prog="sff-jax", description="Differentiable satellite formation-flying "
-                     "trajectory optimisation in JAX.", epilog=EXIT_STATUSES)
-    parser.add_argument("--version", action="version", version=f"sff-jax {__version__}")
-    sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
-
-    p = sub.add_parser("scenarios", help="list the scenario presets, or print one",
-                       description="List the canonical scenario presets "
-                       "(docs/scenario-file.md, presets); `scenarios show NAME` prints one as a "
-                       "scenario file to start from (or as JSON with --json).")
+def _scenarios_arguments(p: argparse.ArgumentParser) -> None:
+    """`sff-jax scenarios`: its description and arguments."""
+    p.description = ("List the canonical scenario presets "
+                     "(docs/scenario-file.md, presets); `scenarios show NAME` prints one as a "
+                     "scenario file to start from (or as JSON with --json).")
     p.add_argument("action", nargs="?", choices=["show"], help="show: print one preset")
     p.add_argument("name", nargs="?", metavar="NAME", help="the preset to show")
     p.add_argument("--toml", action="store_true",
@@ -613,23 +619,29 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", action="store_true", help="print one JSON document")
     p.set_defaults(func=_cmd_scenarios)
 
-    p = sub.add_parser("simulate", epilog=EXIT_STATUSES,
-                       help="free drift of a scenario's initial state to t_f",
-                       description="Propagate the deputy's initial state with no control to "
-                       "t_f and compare with the final relative orbit X*(t_f).")
+
+def _simulate_arguments(p: argparse.ArgumentParser) -> None:
+    """`sff-jax simulate`: its description and arguments."""
+    from sff_jax._dynamics.model import MODELS
+
+    p.description = ("Propagate the deputy's initial state with no control to "
+                     "t_f and compare with the final relative orbit X*(t_f).")
+    p.epilog = EXIT_STATUSES
     _add_scenario_args(p)
     p.add_argument("--model", choices=list(MODELS), default="truth",
                    help="dynamics model (default truth: the inertial plant)")
     p.add_argument("--json", action="store_true", help="print one JSON document")
     p.set_defaults(func=_cmd_simulate)
 
+
+def _solve_arguments(p: argparse.ArgumentParser) -> None:
+    """`sff-jax solve`: its description and arguments."""
     from sff_jax._control.sdc import SDC_FORMS
     from sff_jax._solve.timed import METHODS
 
-    p = sub.add_parser("solve", epilog=EXIT_STATUSES,
-                       help="solve a transfer with one method",
-                       description="Solve a reconfiguration with one method; every reported "
-                       "terminal error is re-simulated on the truth plant.")
+    p.description = ("Solve a reconfiguration with one method; every reported "
+                     "terminal error is re-simulated on the truth plant.")
+    p.epilog = EXIT_STATUSES
     p.add_argument("--method", required=True, choices=list(METHODS),
                    help="; ".join(f"{m.name}: {m.description}" for m in METHODS.values()))
     _add_scenario_args(p)
@@ -644,27 +656,38 @@ def build_parser() -> argparse.ArgumentParser:
     _add_controller_args(p)
     p.add_argument("--controls-out", metavar="FILE.csv",
                    help="write the control history (t_s,ux,uy,uz; km/s^2, Hill frame)")
+    p.add_argument("--quiet", action="store_true",
+                   help="no progress on stderr (the phase and the time spent so far)")
     p.add_argument("--json", action="store_true", help="print one JSON document")
     p.set_defaults(func=_cmd_solve)
 
-    p = sub.add_parser("compare", epilog=EXIT_STATUSES,
-                       help="solve one scenario with several methods, side by side",
-                       description="Solve a scenario with several methods (each on its most "
-                       "accurate model) and print effort, delta-v, truth-plant terminal error "
-                       "and time side by side.")
+
+def _compare_arguments(p: argparse.ArgumentParser) -> None:
+    """`sff-jax compare`: its description and arguments."""
+    p.description = ("Solve a scenario with several methods (each on its most "
+                     "accurate model) and print effort, delta-v, truth-plant terminal error "
+                     "and time side by side.")
+    p.epilog = EXIT_STATUSES
     p.add_argument("--methods", default="mpsp,gmpsp",
                    help="comma-separated methods (default mpsp,gmpsp)")
     _add_scenario_args(p)
+    p.add_argument("--quiet", action="store_true",
+                   help="no progress on stderr (each method's phase and time so far)")
     p.add_argument("--json", action="store_true", help="print one JSON document")
     p.set_defaults(func=_cmd_compare)
 
-    p = sub.add_parser("sweep", epilog=EXIT_STATUSES,
-                       help="solve a grid or Monte-Carlo batch of scenarios",
-                       description="Solve many variants of a base scenario, one compiled vmapped "
-                       "call per chunk, results written chunk by chunk (Parquet) to --out. An "
-                       "axis is START:STOP:COUNT (inclusive grid; grids combine as a full "
-                       "product), one value, or with --samples uniform(lo,hi) / "
-                       "normal(mean,std).")
+
+def _sweep_arguments(p: argparse.ArgumentParser) -> None:
+    """`sff-jax sweep`: its description and arguments."""
+    from sff_jax._batch.sweep_dir import CSV_FILE
+    from sff_jax._solve.timed import METHODS
+
+    p.description = ("Solve many variants of a base scenario, one compiled vmapped "
+                     "call per chunk, results written chunk by chunk (Parquet) to --out. An "
+                     "axis is START:STOP:COUNT (inclusive grid; grids combine as a full "
+                     "product), one value, or with --samples uniform(lo,hi) / "
+                     "normal(mean,std).")
+    p.epilog = EXIT_STATUSES
     p.add_argument("--method", required=True,
                    choices=[m for m, spec in METHODS.items() if spec.jitted])
     _add_scenario_args(p)
@@ -708,10 +731,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", action="store_true", help="print one JSON document")
     p.set_defaults(func=_cmd_sweep)
 
-    p = sub.add_parser("bench", help="time the methods at equal accuracy",
-                       description="Per-iteration and per-solve times (medians, compile apart) "
-                       "with iterations, effort and truth-plant error, on thesis-mpsp-ecc with "
-                       "t_f = N s; batches vary the chief's eccentricity.")
+
+def _bench_arguments(p: argparse.ArgumentParser) -> None:
+    """`sff-jax bench`: its description and arguments."""
+    from sff_jax._dynamics.model import MODELS
+
+    p.description = ("Per-iteration and per-solve times (medians, compile apart) "
+                     "with iterations, effort and truth-plant error, on thesis-mpsp-ecc with "
+                     "t_f = N s; batches vary the chief's eccentricity.")
     p.add_argument("--methods", default="mpsp,gmpsp",
                    help="comma-separated: mpsp (RK4 map), mpsp-euler, gmpsp, ipopt, lqr, sdre, "
                    "fsdre (default mpsp,gmpsp)")
@@ -729,15 +756,17 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", action="store_true", help="print one JSON document")
     p.set_defaults(func=_cmd_bench)
 
+
+def _grad_arguments(p: argparse.ArgumentParser) -> None:
+    """`sff-jax grad`: its description and arguments."""
     from sff_jax._autodiff.report import GRAD_SOLVE_METHODS, OUTPUT_ALIASES, OUTPUTS
     from sff_jax._scenario.keys import SCENARIO_KEYS
 
-    p = sub.add_parser("grad", epilog=EXIT_STATUSES,
-                       help="gradient of a solve output w.r.t. scenario keys",
-                       description="Gradient of effort, delta-v or the truth-plant terminal "
-                       "error of a solve with respect to scenario-file keys (per the key's own "
-                       "unit), implicit at the converged optimum (MPSP/G-MPSP) or through the "
-                       "closed loop and the CARE (LQR/SDRE). Keys: " + ", ".join(SCENARIO_KEYS))
+    p.description = ("Gradient of effort, delta-v or the truth-plant terminal "
+                     "error of a solve with respect to scenario-file keys (per the key's own "
+                     "unit), implicit at the converged optimum (MPSP/G-MPSP) or through the "
+                     "closed loop and the CARE (LQR/SDRE). Keys: " + ", ".join(SCENARIO_KEYS))
+    p.epilog = EXIT_STATUSES
     p.add_argument("--method", required=True, choices=GRAD_SOLVE_METHODS)
     _add_scenario_args(p)
     p.add_argument("--of", required=True, choices=(*OUTPUTS, *OUTPUT_ALIASES),
@@ -754,20 +783,49 @@ def build_parser() -> argparse.ArgumentParser:
                    help="also central finite differences and the relative error per key")
     p.add_argument("--json", action="store_true", help="print one JSON document")
     p.set_defaults(func=_cmd_grad)
+
+
+COMMANDS = {
+    "scenarios": ("list the scenario presets, or print one", _scenarios_arguments),
+    "simulate": ("free drift of a scenario's initial state to t_f", _simulate_arguments),
+    "solve": ("solve a transfer with one method", _solve_arguments),
+    "compare": ("solve one scenario with several methods, side by side", _compare_arguments),
+    "sweep": ("solve a grid or Monte-Carlo batch of scenarios", _sweep_arguments),
+    "bench": ("time the methods at equal accuracy", _bench_arguments),
+    "grad": ("gradient of a solve output w.r.t. scenario keys", _grad_arguments),
+}
+"""{command: (its one-line help, the function adding its description and arguments)}."""
+
+
+def build_parser(only: str | None = None) -> argparse.ArgumentParser:
+    """The `sff-jax` argument parser. `only=None`: every command in full; `only=NAME`: that
+    command in full and the others by name and help line alone (what `sff-jax --help` shows),
+    so that building it imports only what that command needs."""
+    parser = _Parser(prog="sff-jax", description="Differentiable satellite formation-flying "
+                     "trajectory optimisation in JAX.", epilog=EXIT_STATUSES)
+    parser.add_argument("--version", action="version", version=f"sff-jax {__version__}")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
+    for name, (help_line, add_arguments) in COMMANDS.items():
+        p = sub.add_parser(name, help=help_line)
+        if only is None or only == name:
+            add_arguments(p)
     return parser
 
 
 def main(argv: list[str] | None = None) -> int:
     """Run the CLI; returns the exit status (`EXIT_OK` 0: every solve converged;
     `EXIT_NOT_CONVERGED` 3: a solve did not; `EXIT_BAD_INPUT` 2: bad input)."""
-    parser = build_parser()
+    argv = list(sys.argv[1:] if argv is None else argv)
+    parser = build_parser(only=next((a for a in argv if not a.startswith("-")), ""))
     try:
         args = parser.parse_args(argv)
         if args.command is None:  # a bare `sff-jax`: what it can do
             parser.print_help()
             return EXIT_OK
-        args.argv = list(sys.argv[1:] if argv is None else argv)
-        if args.func is not _cmd_bench:  # bench times compiles: it runs with the cache off
+        args.argv = argv
+        if args.func not in (_cmd_bench, _cmd_scenarios):  # bench times compiles: cache off
+            from sff_jax._runtime.compile_cache import enable_compilation_cache
+
             enable_compilation_cache()
         import numpy as np
 

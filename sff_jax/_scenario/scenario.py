@@ -3,22 +3,29 @@
 A `Scenario` is checked once, when it is built, with one message per bad field that names the
 field by its scenario-file key and the rule it breaks. `Scenario.params()` turns it into the
 `ScenarioParams` pytree that everything under `jit`/`vmap` works with.
+
+This module and the presets import no JAX until `params()` is called, so that the CLI can list and
+print scenarios without starting it.
 """
+
+from __future__ import annotations
 
 import dataclasses
 import math
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
-import jax.numpy as jnp
 import numpy as np
 
 from sff_jax._common.constants import J2_EARTH, MU_EARTH_KM3_S2, R_EARTH_KM
-from sff_jax._scenario.params import (
-    ControlLimits,
-    DynamicsParams,
-    RelativeOrbitParams,
-    ScenarioParams,
-)
+
+if TYPE_CHECKING:
+    from sff_jax._scenario.params import (
+        ControlLimits,
+        DynamicsParams,
+        RelativeOrbitParams,
+        ScenarioParams,
+    )
 
 LIMIT_NORMS = ("box", "ball")
 """`[limits] norm`: "box" bounds each Hill axis, |u_i| ≤ u_max; "ball" the magnitude,
@@ -30,6 +37,8 @@ class ScenarioError(ValueError):
 
 
 def _f64(value):
+    import jax.numpy as jnp
+
     return jnp.asarray(value, dtype=jnp.float64)
 
 
@@ -93,6 +102,8 @@ class RelativeOrbit:
             raise ScenarioError(f"{prefix}.rho_km = {self.rho_km}: rho must be >= 0 km")
 
     def params(self) -> RelativeOrbitParams:
+        from sff_jax._scenario.params import RelativeOrbitParams
+
         return RelativeOrbitParams(rho=_f64(self.rho_km), theta=_f64(math.radians(self.theta_deg)),
                                    a_off=_f64(self.a_km), b_off=_f64(self.b_km),
                                    m=_f64(self.m), n=_f64(self.n))
@@ -129,6 +140,8 @@ class Limits:
                                 f"{', '.join(repr(n) for n in LIMIT_NORMS)}")
 
     def params(self) -> ControlLimits:
+        from sff_jax._scenario.params import ControlLimits
+
         return ControlLimits(u_max=_f64(self.u_max_km_s2), norm=self.norm)
 
 
@@ -232,6 +245,8 @@ class Scenario:
         return self.j2
 
     def _dynamics(self, chief: ChiefElements, j2_on: bool) -> DynamicsParams:
+        from sff_jax._scenario.params import DynamicsParams
+
         return DynamicsParams(
             a=_f64(chief.a_km), e=_f64(chief.e), i=_f64(math.radians(chief.i_deg)),
             raan=_f64(math.radians(chief.raan_deg)), argp=_f64(math.radians(chief.argp_deg)),
@@ -248,13 +263,15 @@ class Scenario:
 
     def params(self) -> ScenarioParams:
         """The scenario as a float64 pytree for `jit`/`vmap`/`grad`."""
+        from sff_jax._scenario.params import ScenarioParams
+
         return ScenarioParams(dynamics=self.dynamics_params(), plant=self.plant_params(),
                               initial=self.initial.params(), final=self.final.params(),
                               dt=_f64(self.dt_s), q_weight=_f64(self.q_weight),
                               r_weight=_f64(self.r_weight), n_steps=self.n_steps,
                               limits=None if self.limits is None else self.limits.params())
 
-    def replace(self, **changes) -> "Scenario":
+    def replace(self, **changes) -> Scenario:
         """A copy with fields changed, validated again."""
         return dataclasses.replace(self, **changes)
 

@@ -3,6 +3,7 @@ object, the options it takes, and a timed solve (compile and run measured apart)
 
 import dataclasses
 import time
+from collections.abc import Callable
 
 import jax
 import numpy as np
@@ -92,11 +93,14 @@ class Timed:
 
 
 def solve_timed(scenario: Scenario, method: str = "lqr", *, max_iter: int | None = None,
-                **options) -> Timed:
+                on_phase: Callable[[str], None] | None = None, **options) -> Timed:
     """`solve` of `scenario` with CLI `method` (a key of `METHODS`) and its options (`model`,
-    `sdc`, `scheme`, `guess`, …; `max_iter` bounds MPSP/G-MPSP), compile and run timed apart."""
+    `sdc`, `scheme`, `guess`, …; `max_iter` bounds MPSP/G-MPSP), compile and run timed apart.
+    `on_phase(name)` is told each phase as it starts ("compiling", "solving")."""
+    phase = on_phase or (lambda name: None)
     solver, model, guess = method_solver(method, max_iter=max_iter, **options)
     if not METHODS[method].jitted:
+        phase("solving")
         t0 = time.perf_counter()
         solution = jax.block_until_ready(solve(scenario, solver, model=model))
         return Timed(solution=solution, compile_s=float("nan"),
@@ -107,9 +111,11 @@ def solve_timed(scenario: Scenario, method: str = "lqr", *, max_iter: int | None
         return solve(p, solver, model=model, guess=guess)
 
     run.__name__ = f"solve_{method.replace('-', '_')}"  # names the compiled program
+    phase("compiling")
     t0 = time.perf_counter()
     compiled = jax.jit(run).lower(params).compile()
     t1 = time.perf_counter()
+    phase("solving")
     solution = jax.block_until_ready(compiled(params))
     t2 = time.perf_counter()
     return Timed(solution=solution, compile_s=t1 - t0, wall_s=t2 - t1)
