@@ -12,9 +12,13 @@ import sys
 from pathlib import Path
 
 import pytest
+from conftest import TEST_XLA_FLAG
 
 DOCS = Path(__file__).resolve().parents[1] / "docs"
 BLOCK = re.compile(r"^```(python|bash)\n(.*?)^```", re.S | re.M)
+RUN_BOUND = {"methods/sdre.md"}
+"""Pages whose Python spends its time running (infinite-time SDREs re-solve a CARE every step):
+run with the shipped XLA flags, not the suite's level 0 (tests/conftest.py): 24 s against 59 s."""
 
 
 def _blocks(page: Path, kind: str) -> list[str]:
@@ -48,7 +52,10 @@ def test_the_python_on_a_docs_page_runs_as_pasted(page, tmp_path):
         done = subprocess.run([sys.executable, "-m", "sff_jax", *argv, "--quiet"],
                               cwd=tmp_path, capture_output=True, text=True, timeout=900)
         assert done.returncode == 0, done.stderr[-3000:]
+    env = dict(os.environ, MPLBACKEND="Agg")
+    if page in RUN_BOUND:
+        env["XLA_FLAGS"] = env.get("XLA_FLAGS", "").replace(TEST_XLA_FLAG, "").strip()
     done = subprocess.run([sys.executable, "-c", script], cwd=tmp_path, capture_output=True,
-                          text=True, timeout=900, env=dict(os.environ, MPLBACKEND="Agg"))
+                          text=True, timeout=900, env=env)
     assert done.returncode == 0, f"{page}:\n{done.stderr[-3000:]}"
 
