@@ -64,6 +64,13 @@ SHIPPED_OPTIMISATION = {"xla_backend_optimization_level": 3,
 """XLA's own defaults for what `TEST_XLA_FLAG` changes: what a user's `sff_jax` compiles with."""
 
 
+def shipped_xla_flags(flags: str | None = None) -> str:
+    """`flags` (default: this process's `XLA_FLAGS`) without `TEST_XLA_FLAG`: what a
+    subprocess or notebook kernel gets to compile with the shipped options (run-bound work)."""
+    flags = os.environ.get("XLA_FLAGS", "") if flags is None else flags
+    return flags.replace(TEST_XLA_FLAG, "").strip()
+
+
 def shipped_jit(fn, **jit_options):
     """`jax.jit(fn, **jit_options)` compiled with the shipped options, not the suite's level 0
     without alias metadata (for run-bound tests: module doc)."""

@@ -10,7 +10,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import TEST_XLA_FLAG
+from conftest import shipped_xla_flags
 
 import sff_jax as sj
 
@@ -31,8 +31,7 @@ def run_cases() -> dict:
 
 @pytest.mark.slow
 def test_shipped_flags_give_the_suite_results_to_rounding():
-    flags = os.environ.get("XLA_FLAGS", "").replace(TEST_XLA_FLAG, "").strip()
-    env = dict(os.environ, XLA_FLAGS=flags, SFF_JAX_TEST_SHIPPED_XLA="1",
+    env = dict(os.environ, XLA_FLAGS=shipped_xla_flags(), SFF_JAX_TEST_SHIPPED_XLA="1",
                PYTHONPATH=os.pathsep.join([str(Path(__file__).parent),
                                            os.environ.get("PYTHONPATH", "")]))
     script = "import json, test_compile_options as t; print(json.dumps(t.run_cases()))"

@@ -12,7 +12,7 @@ from pathlib import Path
 
 import nbformat
 import pytest
-from conftest import TEST_XLA_FLAG
+from conftest import shipped_xla_flags
 from nbclient import NotebookClient
 
 NOTEBOOKS = sorted((Path(__file__).resolve().parents[1] / "notebooks").glob("*.ipynb"))
@@ -46,7 +46,7 @@ def test_notebook_executes(path, monkeypatch, tmp_path):
                             resources={"metadata": {"path": str(path.parent)}})
     flags = os.environ.get("XLA_FLAGS")
     if path.stem in RUN_BOUND and flags is not None:  # the kernel inherits the environment
-        os.environ["XLA_FLAGS"] = flags.replace(TEST_XLA_FLAG, "").strip()
+        os.environ["XLA_FLAGS"] = shipped_xla_flags(flags)
     try:
         client.execute()
     finally:

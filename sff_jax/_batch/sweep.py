@@ -377,9 +377,11 @@ def batch_solver(method: str, base: Scenario, *, model: str | None = None,
     if max_iter is not None:
         options["options"] = IterationOptions(max_iter=int(max_iter))
     batched = jax.vmap(lambda p: solve(p, solver, model=model, guess=guess))
-    if columns:
-        batched = (lambda f: lambda p: result_arrays(f(p)))(batched)
-    return jax.jit(_over_devices(batched)), options
+
+    def batched_columns(p):
+        return result_arrays(batched(p))
+
+    return jax.jit(_over_devices(batched_columns if columns else batched)), options
 
 
 def _mesh() -> jax.sharding.Mesh:

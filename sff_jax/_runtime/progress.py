@@ -92,10 +92,11 @@ class SolvePhases:
 
     def __init__(self, label: str, *, stream=None, enabled: bool = True):
         self.label, self.t0 = label, time.perf_counter()
+        stream = sys.stderr if stream is None else stream
         self._bar = progress_bar(None, desc=f"{label}: starting", stream=stream, enabled=enabled,
                                  bar_format="{desc}  [{elapsed}]")
         self._tick = None
-        if enabled and _is_tty(sys.stderr if stream is None else stream):
+        if enabled and _is_tty(stream):  # in place: tick once a second; in a log, no ticks
             self._stop = threading.Event()
             self._tick = threading.Thread(target=self._refresh, daemon=True)
             self._tick.start()
