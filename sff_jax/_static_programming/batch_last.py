@@ -16,14 +16,15 @@ one after another (`lax.map`).
 `vmap` it runs the chunk kernel. `batched_iterations` is MPSP's whole iteration this way: on
 each chunk the loop runs with the batch last and calls `chunk_update` (this kernel, or, for the
 second-order Hill models under the Euler map, the acceleration-rows kernel of
-`sff_jax._static_programming.hill_kernel`) and `chunk_terminal` (its evaluation of Y_N) directly,
+`sff_jax._static_programming.hill_kernel`) and `chunk_evaluate` (its evaluation of Y_N) directly,
 so nothing is
 transposed inside the loop. G-MPSP's forward rollout and adjoint use the same wrapper around
 each call. The results are the same sums in another order (agreement to rounding, tested).
 
-Each update rolls the states out again inside its chunk (`map_last`) instead of taking
-them from the iteration's carry: the (batch, N+1, n) history then never crosses main memory
-in the batch-first layout and back.
+The states the update linearises about are the ones the previous evaluation of Y_N rolled
+out: the iteration's carry holds them, batch last inside each chunk, so each iteration
+integrates the map once (the Euler map of the Hill models keeps its fused kernel, which rolls
+out inside the update and evaluates only X_N).
 """
 
 from typing import ClassVar
@@ -101,19 +102,20 @@ def terminal_last(fmap: DiscreteMap, U, x0, chiefs, dyn, dt):
     return map_last(fmap).terminal(x0, U, dyn, dt, chiefs)
 
 
-def chunk_update(fmap: DiscreteMap, U, x0, dY, chiefs, dyn, dt, r_k, limits=None):
-    """One MPSP update for G scenarios, all arrays batch last: `U` (N, m, G), `x0` (n, G),
-    `dY` (p, G), `chiefs` leaves (N, G), `dyn` leaves (G,), `dt` and `r_k` (G,), `limits`
-    (`ControlLimits` with `u_max` (G,), or None).
+def chunk_update(fmap: DiscreteMap, U, states, x0, dY, chiefs, dyn, dt, r_k, limits=None):
+    """One MPSP update for G scenarios, all arrays batch last: `U` (N, m, G), `states`
+    (N+1, n, G) under `U` (from `chunk_evaluate`), `x0` (n, G), `dY` (p, G), `chiefs` leaves
+    (N, G), `dyn` leaves (G,), `dt` and `r_k` (G,), `limits` (`ControlLimits` with `u_max`
+    (G,), or None).
 
-    The states under `U` by `map_last(fmap).rollout`; W_N = ∂h/∂X_N, then per step, in one
+    W_N = ∂h/∂X_N, then per step, in one
     reverse scan: the columns of ∂F_k/∂X_k and ∂F_k/∂U_k by n + m JVPs, B_k = W_{k+1}∂F_k/∂U_k,
     W_k = W_{k+1}∂F_k/∂X_k (thesis eq. b_coeff); then the sums A = Σ B_kB_kᵀ and
     b = Σ B_kU_k of eq. MPSP_CNTRL as fused reductions over k (accumulating them inside the
     scan was slower).
     """
+    del x0
     fmap_last = map_last(fmap)
-    states = fmap_last.rollout(x0, U, dyn, dt, chiefs)
     n, m, G = states.shape[1], U.shape[1], U.shape[-1]
     step = fmap_last.step
     W_N = jax.vmap(jax.jacfwd(fmap.model.to_hill), in_axes=-1, out_axes=-1)(states[-1], dyn)
@@ -182,17 +184,31 @@ def chunk_terminal(fmap: DiscreteMap, U, x0, chiefs, dyn, dt):
     return jax.vmap(fmap.model.to_hill, in_axes=-1, out_axes=-1)(x_N, dyn)
 
 
+def chunk_evaluate(fmap: DiscreteMap, U, x0, chiefs, dyn, dt):
+    """(states, Y_N) of G scenarios under `U` (N, m, G), batch last: the states (N+1, n, G)
+    the next update linearises about, or `()` for the fused Hill/Euler kernel, which rolls
+    out inside its update and here evaluates only X_N."""
+    if _hill(fmap):
+        return (), chunk_terminal(fmap, U, x0, chiefs, dyn, dt)
+    states = map_last(fmap).rollout(x0, U, dyn, dt, chiefs)
+    return states, jax.vmap(fmap.model.to_hill, in_axes=-1, out_axes=-1)(states[-1], dyn)
+
+
 def batched_iterations(fmap: DiscreteMap, single_update, options: IterationOptions,
                        batched: bool = True, unrolled: bool = False):
     """`iterations(U0, x0, chiefs, dyn, dt, r_k, target, limits) -> IterationResult`: MPSP's
     whole iteration (`sff_jax._static_programming.iteration.iterate`) from the guess `U0`
     (N, m) towards `target` (p,) within `limits` (None: unbounded), with
-    `single_update(U, x0, dY, chiefs, dyn, dt, r_k, limits) -> (U_new, cond, infeasible)` and
-    the discrete map's terminal output h(X_N) as the evaluation.
+    `single_update(U, states, x0, dY, chiefs, dyn, dt, r_k, limits) -> (U_new, cond,
+    infeasible)` and the discrete map's terminal output h(X_N) as the evaluation. The
+    evaluation's states (N+1, n) under U are carried to the next update (`states`), so the map
+    is integrated once per iteration; under `vmap`, the Hill models' Euler map, whose fused
+    kernel rolls out inside its update, carries `()` instead (`chunk_evaluate`). The result's
+    `model_states` are the states under the final controls, or `()` for that kernel.
 
     Under `vmap` (`batched=True`) the iteration itself runs batch last, one chunk of `CHUNK`
     scenarios at a time, calling the chunk kernels (`chunk_update` or `hill_chunk_update`,
-    `chunk_terminal`) directly: the loop carries the controls as (N, m, G), so the inputs (the
+    `chunk_evaluate`) directly: the loop carries the controls as (N, m, G), so the inputs (the
     chief values above all) are laid out batch last once per solve, not once per update and
     evaluation as when only the update and the evaluation are `batch_last` functions inside a
     vmapped loop (XLA does not hoist those transposes out of the loop). Each chunk stops when
@@ -200,22 +216,33 @@ def batched_iterations(fmap: DiscreteMap, single_update, options: IterationOptio
     rounding). `batched=False`: the one-scenario iteration alone (plain `vmap`);
     `unrolled=True`: its fixed-length, differentiable form (`iterate`), one scenario only.
     """
-    def driver(terminal, update):
+    def driver(evaluate, update):
         def iterations(U0, x0, chiefs, dyn, dt, r_k, target, limits):
-            return iterate(U0, lambda U: ((), terminal(U, x0, chiefs, dyn, dt)),
-                           lambda U, _, dY: update(U, x0, dY, chiefs, dyn, dt, r_k, limits),
+            return iterate(U0, lambda U: evaluate(U, x0, chiefs, dyn, dt),
+                           lambda U, states, dY: update(U, states, x0, dY, chiefs, dyn, dt,
+                                                        r_k, limits),
                            target, dt, options, unrolled=unrolled)
 
         return iterations
 
-    def single_terminal(U, x0, chiefs, dyn, dt):
-        return fmap.model.to_hill(fmap.terminal(x0, U, dyn, dt, chiefs), dyn)
+    fused = batched and _hill(fmap)  # the Hill/Euler chunk kernel rolls out in its update
 
-    single = driver(single_terminal, single_update)
+    def single_evaluate(U, x0, chiefs, dyn, dt):
+        if fused:  # the same carry as the fused chunk kernel's
+            return (), fmap.model.to_hill(fmap.terminal(x0, U, dyn, dt, chiefs), dyn)
+        states = fmap.rollout(x0, U, dyn, dt, chiefs)
+        return states, fmap.model.to_hill(states[-1], dyn)
+
+    single = driver(single_evaluate, single_update)
     if not batched:
         return single
-    kernel = hill_chunk_update if _hill(fmap) else chunk_update
-    chunk = driver(lambda *a: chunk_terminal(fmap, *a), lambda *a: kernel(fmap, *a))
+    if _hill(fmap):
+        def kernel(U, states, *args):
+            return hill_chunk_update(fmap, U, *args)
+    else:
+        def kernel(*args):
+            return chunk_update(fmap, *args)
+    chunk = driver(lambda *a: chunk_evaluate(fmap, *a), kernel)
     return batch_last(single, chunk)
 
 

@@ -121,7 +121,8 @@ def hill_chunk_terminal(fmap: DiscreteMap, U, x0, chiefs, dyn, dt):
 
 def hill_chunk_update(fmap: DiscreteMap, U, x0, dY, chiefs, dyn, dt, r_k, limits=None):
     """One MPSP update for G scenarios of a second-order model, arrays batch last (the
-    signature of `sff_jax._static_programming.batch_last.chunk_update`): `U` (N, 3, G), `x0` (6, G),
+    signature of `sff_jax._static_programming.batch_last.chunk_update` without its `states`:
+    this kernel rolls out itself, fused with its adjoint): `U` (N, 3, G), `x0` (6, G),
     `dY` (p, G), `chiefs` leaves (N, G), `dyn` leaves (G,), `dt` and `r_k` (G,). The states
     under `U` are rolled out here, as component tuples. `limits`: as `chunk_update`'s.
 

@@ -115,12 +115,13 @@ def mpsp_run(params: ScenarioParams, model: Model, *, scheme: str = "rk4", guess
     chiefs = fmap.chiefs(params.n_steps, dyn, params.dt)
     U0 = initial_guess(fmap, params, guess, controls0, chiefs, batch_last)
 
-    # The iteration carries only the controls: each update rolls the states out again (inside
-    # the batched kernel, one chunk of scenarios at a time, where they stay in cache), and
-    # the evaluation needs only X_N. Under vmap the whole iteration runs batch last
+    # The iteration carries the states of its last evaluation, which the next update
+    # linearises about (the Hill models' Euler kernel rolls out inside its update instead:
+    # `states` is then `()`). Under vmap the whole iteration runs batch last
     # (`batched_iterations`).
-    def single_update(U, x0, dY, chiefs, dyn, dt, r_k, limits):
-        states = fmap.rollout(x0, U, dyn, dt, chiefs)
+    def single_update(U, states, x0, dY, chiefs, dyn, dt, r_k, limits):
+        if isinstance(states, tuple):
+            states = fmap.rollout(x0, U, dyn, dt, chiefs)
         B = mpsp_sensitivities(fmap, dyn, dt, U, states, chiefs)
         return closed_form_update(B, U, dY, r_k, limits)
 
@@ -128,7 +129,9 @@ def mpsp_run(params: ScenarioParams, model: Model, *, scheme: str = "rk4", guess
                                     unrolled=unrolled)
     result = iterations(U0, x0, chiefs, dyn, params.dt, params.dt * params.r_weight,
                         target_state(params), params.limits)
-    states = fmap.rollout(x0, result.controls, dyn, params.dt, chiefs)
+    states = result.model_states
+    if isinstance(states, tuple):  # the fused Euler kernel carries none
+        states = fmap.rollout(x0, result.controls, dyn, params.dt, chiefs)
     return Run(controls=result.controls, model_states=states, status=result.status,
                iterations=result.iterations, history=result.history)
 
