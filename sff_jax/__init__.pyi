@@ -74,6 +74,7 @@ from sff_jax._scenario.toml_file import load_scenario as load_scenario
 from sff_jax._scenario.toml_file import scenario_from_mapping as scenario_from_mapping
 from sff_jax._scenario.toml_file import scenario_to_toml as scenario_to_toml
 from sff_jax._solve.solution import Solution as Solution
+from sff_jax._solve.solvers import FATROP as FATROP
 from sff_jax._solve.solvers import GMPSP as GMPSP
 from sff_jax._solve.solvers import IPOPT as IPOPT
 from sff_jax._solve.solvers import LQR as LQR
@@ -88,7 +89,8 @@ from sff_jax._version import __version__ as __version__
 __all__ = [
     # solving
     "solve", "Solution", "Status", "AbstractSolver", "MPSP", "GMPSP", "LQR", "SDRE",
-    "FiniteSDRE", "LQRNN", "IPOPT", "AbstractAdjoint", "ImplicitAdjoint", "UnrolledAdjoint",
+    "FiniteSDRE", "LQRNN", "IPOPT", "FATROP", "AbstractAdjoint", "ImplicitAdjoint",
+    "UnrolledAdjoint",
     # models and simulation
     "Model", "HCW", "Kepler", "DifferentialJ2", "InertialTruth", "MODELS", "get_model",
     "DiscreteMap", "simulate", "simulate_feedback", "simulate_controller", "propagate",

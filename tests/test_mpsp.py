@@ -1,5 +1,5 @@
 """MPSP and G-MPSP against the IPOPT optimum of the same discretised problem and the truth
-plant; J2 transfers; batches; statuses."""
+plant; the fatrop peer against IPOPT; J2 transfers; batches; statuses."""
 
 import jax
 import jax.numpy as jnp
@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 import sff_jax as sj
-from sff_jax._solve.ipopt import solve_ipopt
+from sff_jax._solve.ipopt import solve_fatrop, solve_ipopt
 
 
 def _own(name, a, e, rho_f, i=0.0, j2=False):
@@ -44,6 +44,41 @@ def test_mpsp_rk4_equals_ipopt_optimum_and_reaches_target_on_truth(name):
     assert int(on_truth.status) == sj.Status.CONVERGED
     assert _pos(on_truth.terminal_error) <= 1e-11
     assert abs(float(on_truth.effort) - ipopt.effort) <= 1e-10 * ipopt.effort
+
+
+@pytest.mark.parametrize(("name", "model"), [("thesis-mpsp-ecc", "kepler"),
+                                           ("thesis-mpsp-j2", "j2")])
+def test_fatrop_peer_equals_ipopt_and_mpsp(name, model):
+    """The stage-wise problem fatrop solves is the one IPOPT solves: the same optimum (effort
+    to 1e-10 relative, controls to 1e-7 of their peak), which MPSP-RK4 on the same model
+    reaches too; through the public entry point it is scored on the truth plant, as MPSP's
+    controls are. (t_f = 300 s:
+    fatrop's first solve of a 2000-stage problem spends ~20 s in CasADi's set-up.)"""
+    scenario = (SCENARIOS.get(name) or sj.get_scenario(name)).replace(tf_s=300.0)
+    fatrop, ipopt = sj.solve(scenario, sj.FATROP(), model=model), solve_ipopt(scenario, model)
+    assert fatrop.method == "fatrop" and ipopt.status == "Solve_Succeeded"
+    assert int(fatrop.status) == sj.Status.CONVERGED
+    assert abs(float(fatrop.effort) - ipopt.effort) <= 1e-10 * ipopt.effort
+    peak = np.max(np.abs(ipopt.controls))
+    np.testing.assert_allclose(fatrop.controls, ipopt.controls, rtol=0, atol=1e-7 * peak)
+    mpsp = sj.solve(scenario.params(), sj.MPSP(), model=model)
+    assert abs(float(mpsp.effort) - float(fatrop.effort)) <= 1e-10 * float(fatrop.effort)
+    # controls equal to 1e-7 of the peak move X(t_f) by ~1e-7 km over 300 s
+    np.testing.assert_allclose(fatrop.terminal_error, mpsp.terminal_error, rtol=0, atol=1e-6)
+
+
+def test_fatrop_peer_with_box_limits_reaches_ipopts_optimum():
+    """Box limits at 80 % of the unbounded peak (scaled controls, as for IPOPT): fatrop's
+    interior-point iterations converge to IPOPT's optimum to the tolerance of both (1e-8
+    relative in effort; measured 1.2e-9). With the ball limit |V|² ≤ 1 fatrop stops at its
+    iteration limit here, which its status says (docs/methods/mpsp.md)."""
+    scenario = sj.get_scenario("thesis-mpsp-ecc").replace(tf_s=300.0)
+    peak = float(np.max(np.abs(solve_ipopt(scenario, "kepler").controls)))
+    bounded = scenario.replace(limits=sj.Limits(0.8 * peak, "box"))
+    fatrop, ipopt = solve_fatrop(bounded, "kepler"), solve_ipopt(bounded, "kepler")
+    assert fatrop.status == ipopt.status == "Solve_Succeeded"
+    assert abs(fatrop.effort - ipopt.effort) <= 1e-8 * ipopt.effort
+    assert np.max(np.abs(fatrop.controls)) <= 0.8 * peak * (1 + 1e-8)
 
 
 @pytest.mark.parametrize("name", ["thesis-mpsp-ecc", "thesis-mpsp-100km", "own-e040-rho80"])

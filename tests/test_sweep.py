@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 import sff_jax as sj
-from sff_jax._batch.bench import headline_ratios, scaling_exponents
+from sff_jax._batch.bench import format_bench, headline_ratios, peer_ratios, scaling_exponents
 from sff_jax._batch.sweep import SweepError, read_sweep, run_sweep, sweep_table, table_scenarios
 from sff_jax._cli.main import main
 
@@ -234,6 +234,44 @@ def test_bench_scaling_exponent_and_headline_ratio_of_known_rows():
     ratios = headline_ratios(rows)
     assert [(h["batch"], h["N"]) for h in ratios] == [(1, 100), (1, 400)]
     assert all(h["gmpsp_over_mpsp_rk4"] == pytest.approx(2.0, rel=1e-12) for h in ratios)
+
+
+def test_peer_ratios_per_scenario_and_per_core_of_known_rows():
+    """A peer's re-solve per scenario over a JAX method's solve per scenario, at the same N
+    and model; per core, the JAX row's time counts once per device it ran on; a peer run at
+    several batches counts at its largest."""
+    rows = [{"method": "fatrop", "batch": 1, "N": 2000, "model": "kepler", "devices": 1,
+             "solve_s_median": 0.3},
+            {"method": "ipopt", "batch": 4, "N": 2000, "model": "kepler", "devices": 1,
+             "solve_s_median": 4.0},
+            {"method": "ipopt", "batch": 1, "N": 2000, "model": "kepler", "devices": 1,
+             "solve_s_median": 0.9},
+            {"method": "mpsp", "batch": 1024, "N": 2000, "model": "kepler", "devices": 2,
+             "solve_s_median": 2.048},
+            {"method": "mpsp", "batch": 1, "N": 500, "model": "kepler", "devices": 1,
+             "solve_s_median": 0.01}]
+    ratios = {(h["peer"], h["method"], h["batch"]): h for h in peer_ratios(rows)}
+    assert set(ratios) == {("fatrop", "mpsp", 1024), ("ipopt", "mpsp", 1024)}  # same N only
+    fatrop = ratios[("fatrop", "mpsp", 1024)]
+    assert fatrop["per_scenario"] == pytest.approx(0.3 / 0.002, rel=1e-12)
+    assert fatrop["per_core"] == pytest.approx(0.3 / 0.004, rel=1e-12)
+    assert ratios[("ipopt", "mpsp", 1024)]["per_scenario"] == pytest.approx(500.0, rel=1e-12)
+    assert ratios[("ipopt", "mpsp", 1024)]["peer_batch"] == 4
+    assert len(peer_ratios(rows)) == 2
+    text = format_bench({"device": "cpu", "devices": 2, "dtype": "float64", "cores": 2,
+                         "versions": {"jax": "x"}, "model": "kepler", "repeats": 1,
+                         "results": [], "gmpsp_over_mpsp": [], "scaling": [],
+                         "peer_ratios": peer_ratios(rows)})
+    assert "fatrop re-solve / mpsp batch 1024 (2 cores), N 2000: 150.0x per scenario, " \
+           "75.0x per core" in text
+
+
+def test_bench_runs_a_peer_one_scenario_at_a_time_and_skips_large_batches(capsys):
+    # the memory check sizes a peer for one scenario (it never holds a batch); batches over
+    # PEER_MAX_BATCH are skipped, not refused
+    assert main(["bench", "--methods", "fatrop,ipopt", "--batch", "1024", "--N", "2000",
+                 "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["results"] == []
 
 
 def test_axes_are_scenario_keys_and_the_short_flags_are_aliases():

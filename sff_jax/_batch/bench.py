@@ -8,10 +8,12 @@ is reported apart as `compile_s`, and `first_call_s` adds the first run. Per-ite
 MPSP/G-MPSP is the slope between runs of exactly k1 and k2 iterations (tolerances that never
 stop the loop), so guess and set-up cancel. Per-solve time is a converged solve from the LQR
 guess without the truth-plant re-simulation (`verify=False`); effort and truth error come from
-a separate verified solve, so speed is compared at the accuracy it buys. IPOPT (CasADi) is
-timed as a re-solve of its parametric problem (symbolic set-up excluded), one scenario at a
-time: for a batch, `solve_s_median` is the sum over its scenarios (run for batches of up to
-`IPOPT_MAX_BATCH`, else skipped; one process, so one core). Where JAX sees several devices
+a separate verified solve, so speed is compared at the accuracy it buys. The CasADi peers,
+IPOPT and fatrop, are timed as re-solves of their parametric problems (symbolic set-up
+excluded), one scenario at a time: for a batch, `solve_s_median` is the sum over its
+scenarios (run for batches of up to `PEER_MAX_BATCH`, else skipped; one process, so one
+core). `peer_ratios` sets each peer's time per scenario beside each JAX method's, per
+scenario and per core (a row's `devices` are the cores it ran on). Where JAX sees several devices
 (on a CPU, one per core with `XLA_FLAGS=--xla_force_host_platform_device_count=K`), a batch
 that divides evenly is split over them with `shard_map`, as `sff-jax sweep` does.
 """
@@ -33,10 +35,12 @@ from sff_jax._scenario.scenario import ChiefElements, Limits, Scenario
 from sff_jax._solve.solvers import solve
 from sff_jax._solve.timed import METHODS
 
-BENCH_METHODS = ("mpsp", "mpsp-euler", "gmpsp", "ipopt", "lqr", "sdre", "fsdre")
+BENCH_METHODS = ("mpsp", "mpsp-euler", "gmpsp", "ipopt", "fatrop", "lqr", "sdre", "fsdre")
 """`mpsp` is MPSP with the RK4 map; `mpsp-euler` the thesis' Euler map."""
 NEVER_STOP = dict(pos_tol_km=-1.0, vel_tol_km_s=-1.0, rho_tol_pct=-1.0, du_tol=-1.0)
-IPOPT_MAX_BATCH = 64
+PEERS = ("ipopt", "fatrop")
+"""The CasADi peers (host solvers, one scenario at a time)."""
+PEER_MAX_BATCH = 64
 
 
 def bench_scenarios(n_steps: int, batch: int, limits: str | None = None,
@@ -97,9 +101,11 @@ def bench_one(method: str, batch: int, n_steps: int, *, repeats: int = 3, model:
     scenarios = bench_scenarios(n_steps, batch, limits, limit_fraction)
     row = {"method": method, "batch": batch, "N": n_steps, "model": model, "limits": limits,
            "limit_fraction": limit_fraction if limits else None}
-    if method == "ipopt":
-        return _bench_ipopt(row, scenarios, repeats, model)
+    if method in PEERS:
+        return _bench_peer(row, scenarios, repeats, model)
     params, wrap = _batch_call(scenarios)
+    devices = len(jax.devices())
+    row["devices"] = devices if batch > 1 and batch % devices == 0 else 1
     iterative = method.split("-")[0] in ("mpsp", "gmpsp")
     if iterative:
         per_k = {}
@@ -142,18 +148,21 @@ def _batch_call(scenarios):
     return _device_layout(params), lambda f: _over_devices(jax.vmap(f))
 
 
-def _bench_ipopt(row, scenarios, repeats, model):
+def _bench_peer(row, scenarios, repeats, model):
     try:
-        from sff_jax._solve.ipopt import IpoptTransfer
+        import casadi  # noqa: F401
     except ImportError:
         return None
-    if len(scenarios) > IPOPT_MAX_BATCH:
+    from sff_jax._solve.ipopt import FatropTransfer, IpoptTransfer
+
+    if len(scenarios) > PEER_MAX_BATCH:
         return None
+    transfer = FatropTransfer if row["method"] == "fatrop" else IpoptTransfer
     s0 = scenarios[0]
     ipopt_model = model if model in ("hcw", "kepler", "j2") else "kepler"
     t0 = time.perf_counter()
-    problem = IpoptTransfer(ipopt_model, s0.n_steps, s0.dt_s, s0.mu_km3_s2, 0.0,
-                            norm=None if s0.limits is None else s0.limits.norm)
+    problem = transfer(ipopt_model, s0.n_steps, s0.dt_s, s0.mu_km3_s2, 0.0,
+                       norm=None if s0.limits is None else s0.limits.norm)
     problem.solve(s0)  # CasADi builds its function objects on first use
     first = time.perf_counter() - t0
     totals, results = [], []
@@ -161,7 +170,7 @@ def _bench_ipopt(row, scenarios, repeats, model):
         results = [problem.solve(s) for s in scenarios]
         totals.append(sum(r.solve_s for r in results))
     spread = _spread(totals)
-    row.update(model=ipopt_model, iteration_s_median=None, compile_s=first,
+    row.update(model=ipopt_model, devices=1, iteration_s_median=None, compile_s=first,
                first_call_s=first, solve_s_median=spread["median"], solve_s_min=spread["min"],
                solve_s_max=spread["max"], iterations=max(r.iterations for r in results),
                effort=float(np.mean([r.effort for r in results])), terminal_position_error_max=None,
@@ -224,8 +233,34 @@ def run_bench(methods, batches, ns, *, repeats: int = 3, model: str = "kepler",
                         progress(json.dumps(row))
     return {**environment(), "model": model, "repeats": repeats, "limits": limits,
             "limit_fraction": limit_fraction if limits else None, "results": results,
-            "gmpsp_over_mpsp": headline_ratios(results),
+            "gmpsp_over_mpsp": headline_ratios(results), "peer_ratios": peer_ratios(results),
             "scaling": scaling_exponents(results)}
+
+
+def peer_ratios(results: list[dict]) -> list[dict]:
+    """Each peer's re-solve time per scenario over each JAX method's converged solve time per
+    scenario, at the same N and model: `per_scenario`, and `per_core` with each row's time
+    multiplied by the cores (`devices`) it ran on (a peer: one). A peer run at several batches
+    is taken at its largest (`peer_batch`)."""
+    out = []
+    largest = {}
+    for r in results:
+        if r["method"] in PEERS:
+            key = (r["method"], r["N"], r["model"])
+            if key not in largest or r["batch"] > largest[key]["batch"]:
+                largest[key] = r
+    for peer in largest.values():
+        peer_s = peer["solve_s_median"] / peer["batch"]
+        for r in results:
+            if r["method"] in PEERS or r["N"] != peer["N"] or r["model"] != peer["model"]:
+                continue
+            ours = r["solve_s_median"] / r["batch"]
+            out.append({"peer": peer["method"], "peer_batch": peer["batch"],
+                        "method": r["method"], "batch": r["batch"],
+                        "N": r["N"], "devices": r.get("devices", 1),
+                        "per_scenario": peer_s / ours,
+                        "per_core": peer_s / (ours * r.get("devices", 1))})
+    return out
 
 
 def format_bench(report: dict) -> str:
@@ -255,6 +290,10 @@ def format_bench(report: dict) -> str:
     for h in report["gmpsp_over_mpsp"]:
         lines.append(f"G-MPSP / MPSP-RK4 per iteration, batch {h['batch']}, N {h['N']}: "
                      f"{h['gmpsp_over_mpsp_rk4']:.2f}x")
+    for h in report.get("peer_ratios", []):
+        lines.append(f"{h['peer']} re-solve / {h['method']} batch {h['batch']} "
+                     f"({h['devices']} core{'s' if h['devices'] > 1 else ''}), N {h['N']}: "
+                     f"{h['per_scenario']:.1f}x per scenario, {h['per_core']:.1f}x per core")
     for s in report["scaling"]:
         lines.append(f"scaling {s['method']} batch {s['batch']} {s['quantity']}: "
                      f"N^{s['exponent']:.2f} over N = {s['N']}")

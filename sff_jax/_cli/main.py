@@ -110,7 +110,7 @@ def _add_scenario_args(parser: argparse.ArgumentParser) -> None:
 
 def _add_solver_args(parser: argparse.ArgumentParser,
                      model_default: str = "the most accurate one, truth; j2 or kepler for "
-                     "ipopt") -> None:
+                     "the CasADi peers") -> None:
     """The per-method options shared by `solve`, `sweep` and `grad`."""
     from sff_jax._dynamics.model import MODELS
 
@@ -296,16 +296,17 @@ def _cmd_solve(args) -> int:
     if args.controls_out is not None:
         _check_output_file("--controls-out", args.controls_out)
     check_solve_fits(args.method, scenario.n_steps)
-    if args.method == "ipopt":
+    if args.method in ("ipopt", "fatrop"):
         try:
             import casadi  # noqa: F401
         except ImportError:
-            raise UsageError("--method ipopt needs CasADi: pip install 'sff_jax[peer]'") \
-                from None
+            raise UsageError(f"--method {args.method} needs CasADi: pip install "
+                             "'sff_jax[peer]'") from None
         from sff_jax._solve.ipopt import IPOPT_MODELS
 
         if model not in IPOPT_MODELS:
-            raise UsageError(f"--method ipopt supports --model {', '.join(IPOPT_MODELS)}")
+            raise UsageError(f"--method {args.method} supports --model "
+                             f"{', '.join(IPOPT_MODELS)}")
     from sff_jax._runtime.progress import SolvePhases
 
     with SolvePhases(f"{args.method} on {scenario.name}", enabled=not args.quiet) as phases:
@@ -384,11 +385,12 @@ def _cmd_compare(args) -> int:
             raise UsageError(f"--methods: unknown method {m!r} (choose from "
                              f"{', '.join(METHODS)})")
         check_solve_fits(m, scenario.n_steps)
-    if "ipopt" in methods:
+    if peers := [m for m in methods if m in ("ipopt", "fatrop")]:
         try:
             import casadi  # noqa: F401
         except ImportError:
-            raise UsageError("method ipopt needs CasADi: pip install 'sff_jax[peer]'") from None
+            raise UsageError(f"method {peers[0]} needs CasADi: pip install 'sff_jax[peer]'") \
+                from None
     from sff_jax._runtime.progress import SolvePhases
 
     rows = []
@@ -527,7 +529,7 @@ def _int_list(flag: str, text: str) -> list[int]:
 
 
 def _cmd_bench(args) -> int:
-    from sff_jax._batch.bench import BENCH_METHODS, format_bench, run_bench
+    from sff_jax._batch.bench import BENCH_METHODS, PEERS, format_bench, run_bench
 
     methods = [m.strip() for m in args.methods.split(",") if m.strip()]
     if not methods:
@@ -542,7 +544,9 @@ def _cmd_bench(args) -> int:
     for m in methods:
         for n in ns:
             for batch in {1, max(batches)}:
-                check_solve_fits(m.removesuffix("-euler"), n, None if batch == 1 else batch,
+                # the peers solve one scenario at a time
+                one = batch == 1 or m in PEERS
+                check_solve_fits(m.removesuffix("-euler"), n, None if one else batch,
                                  what=f"bench {m} at --N {n} and --batch {batch}")
     if not 0 < args.limit_fraction:
         raise UsageError(f"--limit-fraction {args.limit_fraction}: must be > 0")
@@ -740,8 +744,10 @@ def _bench_arguments(p: argparse.ArgumentParser) -> None:
                      "with iterations, effort and truth-plant error, on thesis-mpsp-ecc with "
                      "t_f = N s; batches vary the chief's eccentricity.")
     p.add_argument("--methods", default="mpsp,gmpsp",
-                   help="comma-separated: mpsp (RK4 map), mpsp-euler, gmpsp, ipopt, lqr, sdre, "
-                   "fsdre (default mpsp,gmpsp)")
+                   help="comma-separated: mpsp (RK4 map), mpsp-euler, gmpsp, ipopt, fatrop, lqr, "
+                   "sdre, fsdre (default mpsp,gmpsp); the peers ipopt and fatrop get ratio lines "
+                   "against every other method at the same N and model (the peers run hcw, "
+                   "kepler or j2)")
     p.add_argument("--batch", default="1", help="comma-separated batch sizes (default 1)")
     p.add_argument("--N", default="2000", help="comma-separated step counts (default 2000)")
     p.add_argument("--repeats", type=_int_at_least(1), default=3,

@@ -26,11 +26,13 @@ BYTES_PER_STEP = {
     "gmpsp": (3_000, 3_000),
     "lqr-nn": (1_000, 1_000),
     "ipopt": (40_000, 40_000),
+    "fatrop": (40_000, 40_000),
 }
 """Upper bounds of the bytes one step of one scenario needs, per method (all models and
 schemes): for one solve, and per scenario of a batch under `vmap` (MPSP's batch-last kernels
-keep far less per scenario than its one-scenario program). IPOPT's is CasADi's and IPOPT's
-own (sparse KKT factorisation), an allowance rather than a measurement."""
+keep far less per scenario than its one-scenario program). The peers' are CasADi's and their
+solvers' own (IPOPT's sparse KKT factorisation, fatrop's Riccati factors), an allowance
+rather than a measurement."""
 
 FIXED_BYTES = 512 * 2**20
 """Allowance for the compiled program, JAX's runtime and the Python process (bytes)."""

@@ -1,1 +1,1 @@
-"""Solvers as objects, the one `solve` entry point, `Solution`, and the IPOPT peer."""
+"""Solvers as objects, the one `solve` entry point, `Solution`, and the CasADi peers."""

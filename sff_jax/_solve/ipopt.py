@@ -1,12 +1,20 @@
-"""Reference peer: the same discretised problem solved by CasADi + IPOPT (optional extra).
+"""Reference peers: the same discretised problem solved by CasADi + IPOPT or CasADi + fatrop
+(optional extra).
 
 min ½Σ U_kᵀR_kU_k (R_k = Δt·r·I₃) subject to X_{k+1} = F_RK4(X_k, U_k), X_0 given,
-X_N = X*(t_f), by multiple shooting with IPOPT's exact Hessian. The dynamics are written here
+X_N = X*(t_f), by multiple shooting with the exact Hessian. The dynamics are written here
 again, symbolically in CasADi (models `hcw`, `kepler`, `j2`), and the chief's anomaly comes from
 NumPy's own Kepler solve, so the optimum shares no code with the JAX solvers it checks.
 The problem is built once per (model, N, limit norm) as a parametric `Opti` problem;
 re-solving for new numbers (initial state, target, chief, u_max) skips the symbolic set-up,
 which is how a user would sweep with it.
+
+**Two NLP solvers.** `IpoptTransfer` gives IPOPT the states and controls as two matrices and
+the N shooting constraints as one mapped function; IPOPT's sparse linear solver (MUMPS) finds
+the banded structure itself. `FatropTransfer` declares the variables stage by stage
+(X_0, U_0, X_1, U_1, …, X_N) and each stage's constraints in stage order, the shooting
+constraint first, so CasADi's `structure_detection="auto"` hands fatrop the optimal-control
+structure it solves by a Riccati recursion (fatrop: Vanroye et al., IROS 2023).
 
 **Control limits** (`[limits]`): the decision variables are the scaled controls V = U/u_max,
 bounded by |V_i| ≤ 1 (box) or |V|² ≤ 1 (ball, one smooth inequality per step). Unscaled, the
@@ -29,7 +37,8 @@ def _casadi():
     try:
         import casadi
     except ImportError:  # pragma: no cover - depends on the environment
-        raise ImportError("the ipopt peer needs CasADi: pip install 'sff_jax[peer]'") from None
+        raise ImportError("the CasADi peers (ipopt, fatrop) need CasADi: pip install "
+                          "'sff_jax[peer]'") from None
     return casadi
 
 
@@ -105,23 +114,25 @@ class IpoptResult:
 
 
 class IpoptTransfer:
-    """A parametric multiple-shooting problem for one (model, N, Δt); `solve(scenario)` re-uses
-    it for any scenario of that shape."""
+    """A parametric multiple-shooting problem for one (model, N, Δt), solved by IPOPT;
+    `solve(scenario)` re-uses it for any scenario of that shape. `tol`: the NLP solver's
+    convergence tolerance."""
+
+    nlp_solver = "ipopt"
+    """The CasADi `nlpsol` plugin that solves it."""
 
     def __init__(self, model: str, n_steps: int, dt: float, mu: float, j2: float,
                  r_e: float = 6378.137, tol: float = 1e-12, norm: str | None = None):
         if model not in IPOPT_MODELS:
-            raise ValueError(f"the ipopt peer supports models {', '.join(IPOPT_MODELS)}")
+            raise ValueError(f"the {self.nlp_solver} peer supports models "
+                             f"{', '.join(IPOPT_MODELS)}")
         if norm not in (None, "box", "ball"):
             raise ValueError(f"norm = {norm!r}: None, 'box' or 'ball'")
         ca = _casadi()
         t0 = time.perf_counter()
         self.model, self.n_steps, self.dt, self.norm = model, n_steps, dt, norm
         opti = ca.Opti()
-        X = opti.variable(6, n_steps + 1)
-        V = opti.variable(3, n_steps)  # U / u_scale
         self._u_scale = opti.parameter()
-        U = self._u_scale * V
         self._x0, self._xf = opti.parameter(6), opti.parameter(6)
         self._chief = opti.parameter(15, 3 * n_steps)  # t_k, t_k + Δt/2, t_k + Δt per step
         self._omega, self._r = opti.parameter(), opti.parameter()
@@ -143,24 +154,34 @@ class IpoptTransfer:
         k4 = fw(x + dt * k3, u, c3)
         step = ca.Function("F", [x, u, c1, c2, c3, *extra],
                            [x + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)])
-        stepper = step.map(n_steps)
-        c = self._chief
-        args = [X[:, :-1], U, c[:, 0::3], c[:, 1::3], c[:, 2::3]]
-        if model == "hcw":
+        self._X, self._V = self._shooting(ca, opti, step, extra)
+        opti.minimize(0.5 * dt * self._r * self._u_scale**2 * ca.sumsqr(self._V))
+        self._opti = opti
+        self._choose_solver(opti, tol)
+        self.build_s = time.perf_counter() - t0
+
+    def _shooting(self, ca, opti, step, extra):
+        """Decision variables X (6, N+1) and V (3, N) with the shooting, boundary and limit
+        constraints: two matrices and one mapped shooting function (IPOPT)."""
+        n_steps, c = self.n_steps, self._chief
+        X = opti.variable(6, n_steps + 1)
+        V = opti.variable(3, n_steps)  # U / u_scale
+        args = [X[:, :-1], self._u_scale * V, c[:, 0::3], c[:, 1::3], c[:, 2::3]]
+        if extra:
             args.append(ca.repmat(self._omega, 1, n_steps))
-        opti.subject_to(X[:, 1:] == stepper(*args))
+        opti.subject_to(X[:, 1:] == step.map(n_steps)(*args))
         opti.subject_to(X[:, 0] == self._x0)
         opti.subject_to(X[:, -1] == self._xf)
-        if norm == "box":
+        if self.norm == "box":
             opti.subject_to(opti.bounded(-1.0, V, 1.0))
-        elif norm == "ball":
+        elif self.norm == "ball":
             opti.subject_to(ca.sum1(V**2) <= 1.0)
-        opti.minimize(0.5 * dt * self._r * self._u_scale**2 * ca.sumsqr(V))
+        return X, V
+
+    def _choose_solver(self, opti, tol):
         opti.solver("ipopt", {"print_time": False},
                     {"print_level": 0, "tol": tol, "constr_viol_tol": 1e-12,
                      "sb": "yes", "max_iter": 200})
-        self._opti, self._X, self._V = opti, X, V
-        self.build_s = time.perf_counter() - t0
 
     def solve(self, scenario: Scenario, controls0: np.ndarray | None = None) -> IpoptResult:
         from sff_jax._scenario.relative_orbit import initial_state, target_state
@@ -195,8 +216,12 @@ class IpoptTransfer:
             V, X = np.asarray(opti.debug.value(self._V)).T, np.asarray(opti.debug.value(self._X)).T
         U = scale * V
         solve_s = time.perf_counter() - t0
+        status = stats.get("return_status")
+        if not isinstance(status, str):  # fatrop: an integer code, with `success`
+            status = "Solve_Succeeded" if stats.get("success") else \
+                f"{stats.get('unified_return_status')} ({self.nlp_solver} code {status})"
         return IpoptResult(controls=U, states=X, effort=float(np.sum(U**2) * self.dt),
-                           status=str(stats.get("return_status")),
+                           status=status,
                            iterations=int(stats.get("iter_count", -1)), build_s=self.build_s,
                            solve_s=solve_s)
 
@@ -206,4 +231,47 @@ def solve_ipopt(scenario: Scenario, model: str = "kepler") -> IpoptResult:
     problem = IpoptTransfer(model, scenario.n_steps, scenario.dt_s, scenario.mu_km3_s2,
                             1.08263e-3 if scenario.j2 else 0.0,
                             norm=None if scenario.limits is None else scenario.limits.norm)
+    return problem.solve(scenario)
+
+
+class FatropTransfer(IpoptTransfer):
+    """The same parametric problem, declared stage by stage for CasADi's fatrop plugin
+    (`structure_detection="auto"`): per stage k the variables X_k, V_k in that order, then the
+    shooting constraint X_{k+1} = F(X_k, U_k) first and the stage's own constraints after it
+    (X_0 given at stage 0, the limits on V_k), X_N = X*(t_f) at the last stage. Controls are
+    unscaled without limits, as for IPOPT."""
+
+    nlp_solver = "fatrop"
+
+    def _shooting(self, ca, opti, step, extra):
+        n_steps, c = self.n_steps, self._chief
+        xs, vs = [], []
+        for k in range(n_steps + 1):
+            xs.append(opti.variable(6))
+            if k < n_steps:
+                vs.append(opti.variable(3))
+        for k in range(n_steps):
+            u = self._u_scale * vs[k]
+            opti.subject_to(xs[k + 1] == step(xs[k], u, c[:, 3 * k], c[:, 3 * k + 1],
+                                              c[:, 3 * k + 2], *([self._omega] if extra else [])))
+            if k == 0:
+                opti.subject_to(xs[0] == self._x0)
+            if self.norm == "box":
+                opti.subject_to(opti.bounded(-1.0, vs[k], 1.0))
+            elif self.norm == "ball":
+                opti.subject_to(ca.sumsqr(vs[k]) <= 1.0)
+        opti.subject_to(xs[-1] == self._xf)
+        return ca.horzcat(*xs), ca.horzcat(*vs)
+
+    def _choose_solver(self, opti, tol):
+        opti.solver("fatrop", {"structure_detection": "auto", "expand": True,
+                               "print_time": False, "debug": False,
+                               "fatrop": {"print_level": 0, "tol": tol, "max_iter": 200}})
+
+
+def solve_fatrop(scenario: Scenario, model: str = "kepler") -> IpoptResult:
+    """Build and solve the scenario's discretised problem with fatrop (`FatropTransfer`)."""
+    problem = FatropTransfer(model, scenario.n_steps, scenario.dt_s, scenario.mu_km3_s2,
+                             1.08263e-3 if scenario.j2 else 0.0,
+                             norm=None if scenario.limits is None else scenario.limits.norm)
     return problem.solve(scenario)

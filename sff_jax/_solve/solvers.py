@@ -2,8 +2,8 @@
 
 A solver is an `equinox.Module` whose fields are its options (all static): `MPSP(scheme=...)`,
 `GMPSP(...)`, `LQR()`, `SDRE(sdc=..., design=...)`, `FiniteSDRE(sdc=...)`, `LQRNN(...)` and the
-CasADi + IPOPT peer `IPOPT()`. `solve` runs one on a problem and returns a `Solution` (a
-pytree): it works under `jax.jit`, `jax.vmap` and `jax.grad` (all but the IPOPT peer, which runs
+CasADi peers `IPOPT()` and `FATROP()`. `solve` runs one on a problem and returns a `Solution` (a
+pytree): it works under `jax.jit`, `jax.vmap` and `jax.grad` (all but the CasADi peers, which run
 on the host). How an iterative solve is differentiated is its `adjoint=`: the implicit KKT
 derivative (default) or reverse mode through K unrolled updates (`sff_jax._autodiff.implicit`).
 The closed-loop methods are differentiated by reverse mode through their simulation.
@@ -284,18 +284,32 @@ class IPOPT(AbstractSolver):
     method: ClassVar[str] = "ipopt"
 
 
-def _ipopt_solution(scenario: Scenario, model: Model) -> Solution:
-    from sff_jax._solve.ipopt import IPOPT_MODELS, solve_ipopt
+class FATROP(IPOPT):
+    """The structure-exploiting peer: CasADi + fatrop on the same RK4-discretised problem,
+    declared stage by stage so fatrop's Riccati-based solver sees the optimal-control
+    structure (`sff_jax._solve.ipopt.FatropTransfer`); on the host, as `IPOPT()`."""
+
+    method: ClassVar[str] = "fatrop"
+
+
+PEER_STATUS = {"Solve_Succeeded": Status.CONVERGED,
+               "Infeasible_Problem_Detected": Status.INFEASIBLE}
+"""The peers' return statuses that map to a `Status` other than `failed` (IPOPT's; fatrop's
+success is reported as IPOPT's `Solve_Succeeded`, any other end as `failed`)."""
+
+
+def _peer_solution(scenario: Scenario, model: Model, peer: IPOPT) -> Solution:
+    from sff_jax._solve.ipopt import IPOPT_MODELS, solve_fatrop, solve_ipopt
 
     if not (is_builtin(model) and model.name in IPOPT_MODELS):
-        raise ValueError(f"the IPOPT peer writes its own symbolic models: choose one of "
-                         f"{', '.join(IPOPT_MODELS)}, not {model.name!r}")
-    result = solve_ipopt(scenario, model.name)
-    status = {"Solve_Succeeded": Status.CONVERGED,
-              "Infeasible_Problem_Detected": Status.INFEASIBLE}.get(result.status, Status.FAILED)
-    return score("ipopt", scenario.params(), jnp.asarray(result.controls),
+        raise ValueError(f"the {peer.method} peer writes its own symbolic models: choose one "
+                         f"of {', '.join(IPOPT_MODELS)}, not {model.name!r}")
+    run = solve_fatrop if isinstance(peer, FATROP) else solve_ipopt
+    result = run(scenario, model.name)
+    status = PEER_STATUS.get(result.status, Status.FAILED)
+    return score(peer.method, scenario.params(), jnp.asarray(result.controls),
                  jnp.asarray(result.states), jnp.asarray(status, dtype=jnp.int32),
-                 result.iterations, info={"ipopt_solve_s": result.solve_s})
+                 result.iterations, info={f"{peer.method}_solve_s": result.solve_s})
 
 
 def default_model_name(solver: AbstractSolver, params) -> str:
@@ -324,9 +338,9 @@ def solve(params: ScenarioParams | Scenario, solver: AbstractSolver, *,
     - `params`: a `ScenarioParams` (arrays: vmap and differentiate through it) or a `Scenario`
       (converted with `.params()`).
     - `solver`: `MPSP(...)`, `GMPSP(...)`, `LQR()`, `SDRE(...)`, `FiniteSDRE(...)`,
-      `LQRNN(...)` or `IPOPT()`.
+      `LQRNN(...)`, `IPOPT()` or `FATROP()`.
     - `model`: a `Model` instance (built-in or your own) or a built-in name ("hcw", "kepler",
-      "j2", "truth"); default the inertial truth ("kepler"/"j2" for IPOPT).
+      "j2", "truth"); default the inertial truth ("kepler"/"j2" for the CasADi peers).
     - `guess`: MPSP/G-MPSP's starting controls: "lqr" (the LQR tracker flown through the map,
       default), "zero", or an (N, 3) array (km/s²).
     - `adjoint`: how `jax.grad` sees an iterative solve: `ImplicitAdjoint()` (default) or
@@ -347,9 +361,9 @@ def solve(params: ScenarioParams | Scenario, solver: AbstractSolver, *,
     model = get_model(default_model_name(solver, params) if model is None else model)
     if isinstance(solver, IPOPT):
         if not isinstance(params, Scenario):
-            raise TypeError("IPOPT() runs on the host from the Scenario: pass the Scenario, "
-                            "not its traced parameters")
-        solution = _ipopt_solution(params, model)
+            raise TypeError(f"{type(solver).__name__}() runs on the host from the Scenario: "
+                            "pass the Scenario, not its traced parameters")
+        solution = _peer_solution(params, model, solver)
     else:
         if isinstance(params, Scenario):
             params = params.params()

@@ -11,6 +11,7 @@ import numpy as np
 from sff_jax._scenario.scenario import Scenario
 from sff_jax._solve.solution import Solution
 from sff_jax._solve.solvers import (
+    FATROP,
     GMPSP,
     IPOPT,
     LQR,
@@ -56,6 +57,9 @@ METHODS: dict[str, MethodSpec] = {m.name: m for m in (
                "nominal LQR + online NN identifier and costate networks (ch. 8)"),
     MethodSpec("ipopt", IPOPT, ("model",),
                "CasADi + IPOPT on the RK4-discretised problem (reference peer)", jitted=False),
+    MethodSpec("fatrop", FATROP, ("model",),
+               "CasADi + fatrop, the same problem stage-wise (structure-exploiting peer)",
+               jitted=False),
 )}
 
 
