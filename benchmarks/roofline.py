@@ -12,10 +12,10 @@ Per phase and per scenario it prints:
 - `MB mem`: the arrays that must cross main memory (the (N, ...) histories the phase reads and
   writes; a chunk's history of states or B_k is MBs, far above the L2 cache), per scenario;
 - `ms`, `GFLOP/s` and `GB/s` achieved, and which bound the phase is nearer: compute
-  (`--peak-gflops`, default 16 GFLOP/s/core: 2 × 512-bit FMA at ~1 GHz of scalar-heavy code is
-  ~32; measured dense-kernel rates here are under half of it) or memory (`--peak-gbs`, default
-  8 GB/s/core). Both ceilings are stated assumptions, not measurements: the table's job is to
-  show where each phase stands against the other phases and against its own arithmetic.
+  (`--peak-gflops`, default 16 GFLOP/s/core, about a third of an AVX2 core's FMA peak: these
+  kernels are chains of dependent products over 64-wide vectors) or memory (`--peak-gbs`,
+  default 8 GB/s/core). Both ceilings are stated assumptions, not measurements: the table's
+  job is to show where each phase stands against the other phases and its own arithmetic.
 
     python benchmarks/roofline.py [--N 2000] [--chunk 64] [--repeats 5]
 
