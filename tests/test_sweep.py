@@ -188,19 +188,8 @@ def test_forced_four_device_cpu_run_equals_one_device(tmp_path):
                                atol=1e-11)
 
 
-@pytest.fixture
-def bench_keeps_the_cache():
-    """`sff-jax bench` turns the persistent compilation cache off for the rest of its process
-    (it times compiles); a bench run inside a test worker would leave the worker compiling
-    every later program afresh. Turned back on for the suite's cache after the test."""
-    yield
-    directory = os.environ.get("JAX_COMPILATION_CACHE_DIR")
-    if directory:
-        sj.enable_compilation_cache(directory)
-
-
 @pytest.mark.slow
-def test_bench_json_has_the_documented_fields(capsys, bench_keeps_the_cache):
+def test_bench_json_has_the_documented_fields(capsys):
     assert main(["bench", "--methods", "mpsp,gmpsp", "--batch", "1", "--N", "200",
                  "--repeats", "3", "--json"]) == 0
     report = json.loads(capsys.readouterr().out)
@@ -277,13 +266,16 @@ def test_peer_ratios_per_scenario_and_per_core_of_known_rows():
            "75.0x per core" in text
 
 
-def test_bench_runs_a_peer_one_scenario_at_a_time_and_skips_large_batches(
-        capsys, bench_keeps_the_cache):
+def test_bench_runs_a_peer_one_scenario_at_a_time_and_skips_large_batches(capsys):
     # the memory check sizes a peer for one scenario (it never holds a batch); batches over
     # PEER_MAX_BATCH are skipped, not refused
+    import jax
+
     assert main(["bench", "--methods", "fatrop,ipopt", "--batch", "1024", "--N", "2000",
                  "--json"]) == 0
     assert json.loads(capsys.readouterr().out)["results"] == []
+    # the bench times compiles with the persistent cache off, and leaves it as it found it
+    assert jax.config.jax_enable_compilation_cache
 
 
 def test_axes_are_scenario_keys_and_the_short_flags_are_aliases():

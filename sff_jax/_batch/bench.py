@@ -28,18 +28,16 @@ import numpy as np
 
 from sff_jax._batch.sweep import _device_layout, _over_devices, stack_params
 from sff_jax._common.status import Status
-from sff_jax._runtime.compile_cache import disable_compilation_cache
+from sff_jax._runtime.compile_cache import compilation_cache_off
 from sff_jax._runtime.environment import environment
 from sff_jax._scenario.presets import get_scenario
 from sff_jax._scenario.scenario import ChiefElements, Limits, Scenario
 from sff_jax._solve.solvers import solve
-from sff_jax._solve.timed import METHODS
+from sff_jax._solve.timed import METHODS, PEERS
 
 BENCH_METHODS = ("mpsp", "mpsp-euler", "gmpsp", "ipopt", "fatrop", "lqr", "sdre", "fsdre")
 """`mpsp` is MPSP with the RK4 map; `mpsp-euler` the thesis' Euler map."""
 NEVER_STOP = dict(pos_tol_km=-1.0, vel_tol_km_s=-1.0, rho_tol_pct=-1.0, du_tol=-1.0)
-PEERS = ("ipopt", "fatrop")
-"""The CasADi peers (host solvers, one scenario at a time)."""
 PEER_MAX_BATCH = 64
 
 
@@ -153,16 +151,15 @@ def _bench_peer(row, scenarios, repeats, model):
         import casadi  # noqa: F401
     except ImportError:
         return None
-    from sff_jax._solve.ipopt import FatropTransfer, IpoptTransfer
+    from sff_jax._solve.ipopt import IPOPT_MODELS, FatropTransfer, IpoptTransfer
 
     if len(scenarios) > PEER_MAX_BATCH:
         return None
     transfer = FatropTransfer if row["method"] == "fatrop" else IpoptTransfer
     s0 = scenarios[0]
-    ipopt_model = model if model in ("hcw", "kepler", "j2") else "kepler"
+    ipopt_model = model if model in IPOPT_MODELS else "kepler"
     t0 = time.perf_counter()
-    problem = transfer(ipopt_model, s0.n_steps, s0.dt_s, s0.mu_km3_s2, 0.0,
-                       norm=None if s0.limits is None else s0.limits.norm)
+    problem = transfer.for_scenario(s0, ipopt_model)
     problem.solve(s0)  # CasADi builds its function objects on first use
     first = time.perf_counter() - t0
     totals, results = [], []
@@ -213,24 +210,24 @@ def run_bench(methods, batches, ns, *, repeats: int = 3, model: str = "kepler",
               progress=None, limits: str | None = None, limit_fraction: float = 0.8) -> dict:
     """Every (method, batch, N) row, the headline ratios and the N-scaling exponents.
 
-    Turns JAX's persistent compilation cache off for the rest of the process, so `compile_s`
-    is a compile and not a read from the disk cache."""
-    disable_compilation_cache()
+    Runs with JAX's persistent compilation cache off (restored after), so `compile_s` is a
+    compile and not a read from the disk cache."""
     for m in methods:
         if m not in BENCH_METHODS:
             raise ValueError(f"unknown method {m!r}: choose from {', '.join(BENCH_METHODS)}")
     results = []
-    for method in methods:
-        for n in ns:
-            for batch in batches:
-                if progress:
-                    progress(f"bench {method} batch {batch} N {n} ...")
-                row = bench_one(method, batch, n, repeats=repeats, model=model, limits=limits,
-                                limit_fraction=limit_fraction)
-                if row is not None:
-                    results.append(row)
+    with compilation_cache_off():
+        for method in methods:
+            for n in ns:
+                for batch in batches:
                     if progress:
-                        progress(json.dumps(row))
+                        progress(f"bench {method} batch {batch} N {n} ...")
+                    row = bench_one(method, batch, n, repeats=repeats, model=model,
+                                    limits=limits, limit_fraction=limit_fraction)
+                    if row is not None:
+                        results.append(row)
+                        if progress:
+                            progress(json.dumps(row))
     return {**environment(), "model": model, "repeats": repeats, "limits": limits,
             "limit_fraction": limit_fraction if limits else None, "results": results,
             "gmpsp_over_mpsp": headline_ratios(results), "peer_ratios": peer_ratios(results),

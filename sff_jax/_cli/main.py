@@ -274,7 +274,7 @@ def _cmd_solve(args) -> int:
     import numpy as np
 
     from sff_jax._common.status import Status
-    from sff_jax._solve.timed import METHODS, default_model, history_rows, solve_timed
+    from sff_jax._solve.timed import METHODS, PEERS, default_model, history_rows, solve_timed
 
     scenario = _scenario_from_args(args)
     spec = METHODS[args.method]
@@ -296,7 +296,7 @@ def _cmd_solve(args) -> int:
     if args.controls_out is not None:
         _check_output_file("--controls-out", args.controls_out)
     check_solve_fits(args.method, scenario.n_steps)
-    if args.method in ("ipopt", "fatrop"):
+    if args.method in PEERS:
         try:
             import casadi  # noqa: F401
         except ImportError:
@@ -373,7 +373,7 @@ def _cmd_solve(args) -> int:
 def _cmd_compare(args) -> int:
 
     from sff_jax._common.status import Status
-    from sff_jax._solve.timed import METHODS, default_model, solve_timed
+    from sff_jax._solve.timed import METHODS, PEERS, default_model, solve_timed
 
     scenario = _scenario_from_args(args)
     methods = [m.strip() for m in args.methods.split(",") if m.strip()]
@@ -385,7 +385,7 @@ def _cmd_compare(args) -> int:
             raise UsageError(f"--methods: unknown method {m!r} (choose from "
                              f"{', '.join(METHODS)})")
         check_solve_fits(m, scenario.n_steps)
-    if peers := [m for m in methods if m in ("ipopt", "fatrop")]:
+    if peers := [m for m in methods if m in PEERS]:
         try:
             import casadi  # noqa: F401
         except ImportError:
@@ -529,7 +529,7 @@ def _int_list(flag: str, text: str) -> list[int]:
 
 
 def _cmd_bench(args) -> int:
-    from sff_jax._batch.bench import BENCH_METHODS, PEERS, format_bench, run_bench
+    from sff_jax._batch.bench import BENCH_METHODS, format_bench, run_bench
 
     methods = [m.strip() for m in args.methods.split(",") if m.strip()]
     if not methods:
@@ -544,9 +544,7 @@ def _cmd_bench(args) -> int:
     for m in methods:
         for n in ns:
             for batch in {1, max(batches)}:
-                # the peers solve one scenario at a time
-                one = batch == 1 or m in PEERS
-                check_solve_fits(m.removesuffix("-euler"), n, None if one else batch,
+                check_solve_fits(m.removesuffix("-euler"), n, None if batch == 1 else batch,
                                  what=f"bench {m} at --N {n} and --batch {batch}")
     if not 0 < args.limit_fraction:
         raise UsageError(f"--limit-fraction {args.limit_fraction}: must be > 0")

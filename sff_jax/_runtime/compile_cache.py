@@ -13,6 +13,7 @@ lives: `JAX_COMPILATION_CACHE_DIR` if you set it (JAX reads it itself; yours win
 directory grows with every new program shape; deleting it is always safe.
 """
 
+import contextlib
 import os
 from pathlib import Path
 
@@ -50,6 +51,20 @@ def enable_compilation_cache(path: str | os.PathLike | None = None) -> str | Non
     jax.config.update("jax_enable_compilation_cache", True)
     reset_cache()  # JAX decides once per process whether to use it; decide again now
     return directory
+
+
+@contextlib.contextmanager
+def compilation_cache_off():
+    """Compile everything afresh inside the block (for timing compiles); the cache setting
+    from before is restored after it."""
+    was_on = jax.config.jax_enable_compilation_cache
+    disable_compilation_cache()
+    try:
+        yield
+    finally:
+        if was_on:
+            jax.config.update("jax_enable_compilation_cache", True)
+            reset_cache()
 
 
 def disable_compilation_cache() -> None:

@@ -34,6 +34,10 @@ keep far less per scenario than its one-scenario program). The peers' are CasADi
 solvers' own (IPOPT's sparse KKT factorisation, fatrop's Riccati factors), an allowance
 rather than a measurement."""
 
+ONE_AT_A_TIME = ("ipopt", "fatrop")
+"""Methods that run a batch one scenario after another on the host (the CasADi peers,
+`sff_jax._solve.timed.PEERS`): a batch of them needs one scenario's memory."""
+
 FIXED_BYTES = 512 * 2**20
 """Allowance for the compiled program, JAX's runtime and the Python process (bytes)."""
 
@@ -80,7 +84,7 @@ def solve_bytes(method: str, n_steps: int, batch: int | None = None) -> int:
     """Estimated peak memory (bytes) of one compiled call of `method`: one solve of `n_steps`
     steps (`batch` None), or a vmapped batch of `batch` such scenarios."""
     one, per_scenario = BYTES_PER_STEP.get(method, (40_000, 40_000))
-    per_step = one if batch is None else per_scenario * int(batch)
+    per_step = one if batch is None or method in ONE_AT_A_TIME else per_scenario * int(batch)
     return FIXED_BYTES + per_step * int(n_steps)
 
 

@@ -160,6 +160,17 @@ class IpoptTransfer:
         self._choose_solver(opti, tol)
         self.build_s = time.perf_counter() - t0
 
+    @classmethod
+    def for_scenario(cls, scenario: Scenario, model: str = "kepler"):
+        """The problem of the scenario's shape (N, Δt, μ, J2 on or off, limit norm)."""
+        return cls(model, scenario.n_steps, scenario.dt_s, scenario.mu_km3_s2,
+                   1.08263e-3 if scenario.j2 else 0.0,
+                   norm=None if scenario.limits is None else scenario.limits.norm)
+
+    def _status(self, stats) -> str:
+        """The solver's return status (IPOPT's own strings, e.g. `Solve_Succeeded`)."""
+        return str(stats.get("return_status"))
+
     def _shooting(self, ca, opti, step, extra):
         """Decision variables X (6, N+1) and V (3, N) with the shooting, boundary and limit
         constraints: two matrices and one mapped shooting function (IPOPT)."""
@@ -216,22 +227,15 @@ class IpoptTransfer:
             V, X = np.asarray(opti.debug.value(self._V)).T, np.asarray(opti.debug.value(self._X)).T
         U = scale * V
         solve_s = time.perf_counter() - t0
-        status = stats.get("return_status")
-        if not isinstance(status, str):  # fatrop: an integer code, with `success`
-            status = "Solve_Succeeded" if stats.get("success") else \
-                f"{stats.get('unified_return_status')} ({self.nlp_solver} code {status})"
         return IpoptResult(controls=U, states=X, effort=float(np.sum(U**2) * self.dt),
-                           status=status,
+                           status=self._status(stats),
                            iterations=int(stats.get("iter_count", -1)), build_s=self.build_s,
                            solve_s=solve_s)
 
 
 def solve_ipopt(scenario: Scenario, model: str = "kepler") -> IpoptResult:
     """Build and solve the scenario's discretised problem with IPOPT (`IpoptTransfer`)."""
-    problem = IpoptTransfer(model, scenario.n_steps, scenario.dt_s, scenario.mu_km3_s2,
-                            1.08263e-3 if scenario.j2 else 0.0,
-                            norm=None if scenario.limits is None else scenario.limits.norm)
-    return problem.solve(scenario)
+    return IpoptTransfer.for_scenario(scenario, model).solve(scenario)
 
 
 class FatropTransfer(IpoptTransfer):
@@ -263,6 +267,14 @@ class FatropTransfer(IpoptTransfer):
         opti.subject_to(xs[-1] == self._xf)
         return ca.horzcat(*xs), ca.horzcat(*vs)
 
+    def _status(self, stats) -> str:
+        """fatrop returns an integer code with `success`: success is reported as IPOPT's
+        `Solve_Succeeded` (so both peers map to one `Status`), any other end by CasADi's
+        unified status and the code."""
+        if stats.get("success"):
+            return "Solve_Succeeded"
+        return f"{stats.get('unified_return_status')} (fatrop code {stats.get('return_status')})"
+
     def _choose_solver(self, opti, tol):
         opti.solver("fatrop", {"structure_detection": "auto", "expand": True,
                                "print_time": False, "debug": False,
@@ -271,7 +283,4 @@ class FatropTransfer(IpoptTransfer):
 
 def solve_fatrop(scenario: Scenario, model: str = "kepler") -> IpoptResult:
     """Build and solve the scenario's discretised problem with fatrop (`FatropTransfer`)."""
-    problem = FatropTransfer(model, scenario.n_steps, scenario.dt_s, scenario.mu_km3_s2,
-                             1.08263e-3 if scenario.j2 else 0.0,
-                             norm=None if scenario.limits is None else scenario.limits.norm)
-    return problem.solve(scenario)
+    return FatropTransfer.for_scenario(scenario, model).solve(scenario)

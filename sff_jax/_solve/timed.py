@@ -63,6 +63,10 @@ METHODS: dict[str, MethodSpec] = {m.name: m for m in (
 )}
 
 
+PEERS = tuple(name for name, spec in METHODS.items() if not spec.jitted)
+"""The CasADi peers (host solvers, one scenario at a time): the methods that are not jitted."""
+
+
 def default_model(method: str, scenario: Scenario) -> str:
     """The model a CLI method runs on by default (`default_model_name`)."""
     return default_model_name(METHODS[method].solver(), scenario)

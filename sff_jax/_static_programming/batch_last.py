@@ -97,11 +97,6 @@ class _BatchLastModel(Model):
         return field_last(self.inner)(chief, x, U, params)
 
 
-def terminal_last(fmap: DiscreteMap, U, x0, chiefs, dyn, dt):
-    """X_N (n, G) of G scenarios under `U` (N, m, G) from `x0` (n, G), batch last."""
-    return map_last(fmap).terminal(x0, U, dyn, dt, chiefs)
-
-
 def chunk_update(fmap: DiscreteMap, U, states, x0, dY, chiefs, dyn, dt, r_k, limits=None):
     """One MPSP update for G scenarios, all arrays batch last: `U` (N, m, G), `states`
     (N+1, n, G) under `U` (from `chunk_evaluate`), `x0` (n, G), `dY` (p, G), `chiefs` leaves
@@ -178,9 +173,9 @@ def batch_last(single, chunk_kernel):
 
 
 def chunk_terminal(fmap: DiscreteMap, U, x0, chiefs, dyn, dt):
-    """Y_N = h(X_N) (p, G) of G scenarios under `U` (N, m, G), batch last."""
-    rollout = hill_chunk_terminal if _hill(fmap) else terminal_last
-    x_N = rollout(fmap, U, x0, chiefs, dyn, dt)
+    """Y_N = h(X_N) (p, G) of G scenarios under `U` (N, m, G), batch last, for the Hill
+    models' Euler map (component tuples inside the loop; only X_N is kept)."""
+    x_N = hill_chunk_terminal(fmap, U, x0, chiefs, dyn, dt)
     return jax.vmap(fmap.model.to_hill, in_axes=-1, out_axes=-1)(x_N, dyn)
 
 
