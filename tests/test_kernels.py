@@ -96,6 +96,27 @@ def test_matmul_last_is_a_batched_matrix_product():
                                expected, rtol=1e-14, atol=1e-14)
 
 
+@pytest.mark.parametrize("model", ["hcw", "kepler", "j2", "truth"])
+def test_looped_rk4_stages_give_the_unrolled_step_and_its_jacobians(model):
+    """`DiscreteMap.step_looped` (the RK4 stages as a loop, which the MPSP reference
+    differentiates) is `step`'s arithmetic, and `jacobians` is `jax.jacfwd` of `step` at every
+    step, to rounding (separately compiled programs may fuse differently)."""
+    params = sj.get_scenario("thesis-mpsp-ecc").replace(tf_s=40.0).params()
+    fmap = sj.DiscreteMap(sj.get_model(model), "rk4")
+    dyn, dt = params.dynamics, params.dt
+    x0 = fmap.model.initial_state(sj.initial_state(params), dyn)
+    U = 1e-6 * jnp.cos(jnp.arange(3 * params.n_steps, dtype=jnp.float64)).reshape(-1, 3)
+    chiefs = fmap.chiefs(params.n_steps, dyn, dt)
+    states = fmap.rollout(x0, U, dyn, dt, chiefs)
+    chief0 = jax.tree.map(lambda leaf: leaf[0], chiefs)
+    np.testing.assert_array_equal(fmap.step_looped(chief0, states[0], U[0], dyn, dt),
+                                  fmap.step(chief0, states[0], U[0], dyn, dt))
+    reference = jax.vmap(jax.jacfwd(fmap.step, argnums=(1, 2)),
+                         in_axes=(0, 0, 0, None, None))(chiefs, states[:-1], U, dyn, dt)
+    for ours, ref in zip(fmap.jacobians(chiefs, states, U, dyn, dt), reference, strict=True):
+        np.testing.assert_allclose(ours, ref, rtol=1e-14, atol=1e-14 * np.abs(ref).max())
+
+
 @pytest.mark.parametrize("method", list(TABLEAUX))
 def test_unrolled_rk_step_equals_diffrax_step(method):
     # A time-dependent, nonlinear test field with a pytree state.

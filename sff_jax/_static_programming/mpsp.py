@@ -1,7 +1,8 @@
 """Model Predictive Static Programming (thesis chapter 6) on any model and discrete map.
 
 Per iteration: roll the discrete map F out under the current controls (one scan), take the
-per-step Jacobians ∂F/∂X, ∂F/∂U of every step at once (`jax.jacfwd`, vmapped over time), run
+per-step Jacobians ∂F/∂X, ∂F/∂U of every step at once (`DiscreteMap.jacobians`: `jax.jacfwd`
+vmapped over time, the RK4 stages looped so the program holds one copy of the field), run
 the backward recursion W_k = W_{k+1}∂F_k/∂X_k, B_k = W_{k+1}∂F_k/∂U_k from W_N = ∂h/∂X_N (thesis
 eq. b_coeff) in one scan, and apply the closed-form update. The output map h is the model's
 map to the Hill state (identity for the Hill models; ECI → osculating Hill for the truth).
@@ -71,9 +72,8 @@ def _matmul_elementwise(a, b):
 def mpsp_sensitivities(fmap: DiscreteMap, dyn: DynamicsParams, dt, U, states, chiefs):
     """B_k = ∂Y_N/∂U_k (N, 6, 3) by the backward recursion of eq. b_coeff:
     W_N = ∂h/∂X_N, B_k = W_{k+1}∂F_k/∂U_k, W_k = W_{k+1}∂F_k/∂X_k, one reverse scan, with the
-    per-step Jacobians of all steps from one vmapped `jax.jacfwd` (time step `dt`, s)."""
-    jac = jax.vmap(jax.jacfwd(fmap.step, argnums=(1, 2)), in_axes=(0, 0, 0, None, None))
-    A, Bu = jac(chiefs, states[:-1], U, dyn, dt)
+    per-step Jacobians of all steps at once (`DiscreteMap.jacobians`; time step `dt`, s)."""
+    A, Bu = fmap.jacobians(chiefs, states, U, dyn, dt)
     W_N = jax.jacfwd(fmap.model.to_hill)(states[-1], dyn)
 
     def back(W, AB):
