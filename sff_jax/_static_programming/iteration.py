@@ -127,9 +127,14 @@ def iterate(U0: Float[Array, "N m ..."], evaluate: Callable, update: Callable,
     batch-last MPSP kernels run the whole iteration on a chunk of scenarios
     (`sff_jax._static_programming.batch_last.batched_iterations`).
 
-    `unrolled=True` runs the same body as a `lax.scan` of exactly `max_iter` steps, each
+    `unrolled=True` runs the same body as a `lax.scan` of exactly `max_iter` + 1 steps, each
     scenario's carry frozen once it is done: the same stopping rules, statuses and history as
     the `while_loop`, in a form reverse mode differentiates (the unrolled adjoint).
+
+    The loop's first pass evaluates the guess (its update is skipped by a `lax.cond` on a
+    scalar flag), so the compiled program holds one copy of `evaluate`; under a plain `vmap`
+    of the one-scenario loop the flag is batched with the rest of the carry and that pass
+    also computes one update it throws away.
     """
     n_hist = options.max_iter + 1
     batch = U0.shape[2:]
@@ -150,8 +155,10 @@ def iterate(U0: Float[Array, "N m ..."], evaluate: Callable, update: Callable,
         new |= {key: dY[j] for j, key in enumerate(HISTORY_COMPONENTS)}
         return {k: jnp.where(slots == i, new[k], hist[k]) for k in hist}
 
-    states0, Y0 = evaluate(U0)
-    hist0 = record({k: nan for k in HISTORY_KEYS}, 0, Y0 - target, Y0, U0)
+    # The guess is evaluated by the loop's first pass (`first`: no update before it), so the
+    # program holds one copy of `evaluate` (a whole rollout of the map) instead of two.
+    states_like, Y_like = jax.eval_shape(evaluate, U0)
+    hist0 = {k: nan for k in HISTORY_KEYS}
 
     def converged(dY, Y, du):
         return ((norm(dY[0::2]) <= options.pos_tol_km)
@@ -163,18 +170,26 @@ def iterate(U0: Float[Array, "N m ..."], evaluate: Callable, update: Callable,
         _, _, _, _, i, done, _, _, _ = carry
         return (~done) & (i < options.max_iter)
 
-    def body(carry):
+    def body(carry, first):
         U, states, Y, du, i, _, status, hist, streak = carry
-        dY = Y - target
-        U_new, cond_num, infeasible = update(U, states, dY)
+
+        def updated(_):
+            U_new, cond_num, infeasible = update(U, states, Y - target)
+            bad = ~(cond_num < COND_LIMIT) | ~jnp.all(jnp.isfinite(U_new), axis=(0, 1))
+            return jnp.where(bad, U, U_new), bad, infeasible.astype(bool)
+
+        def guess(_):
+            no = jnp.zeros(batch, dtype=bool)
+            return U, no, no
+
+        U_new, bad_update, infeasible = jax.lax.cond(first, guess, updated, None)
         streak = jnp.where(infeasible, streak + 1, 0)
-        bad_update = ~(cond_num < COND_LIMIT) | ~jnp.all(jnp.isfinite(U_new), axis=(0, 1))
-        U_new = jnp.where(bad_update, U, U_new)
         states_new, Y_new = evaluate(U_new)
-        diverged = ~jnp.all(jnp.isfinite(Y_new), axis=0)
-        du_new = (jnp.max(jnp.abs(U_new - U), axis=(0, 1))
-                  / jnp.maximum(jnp.max(jnp.abs(U_new), axis=(0, 1)), 1e-300))
-        i_new = i + 1
+        diverged = ~jnp.all(jnp.isfinite(Y_new), axis=0) & ~first
+        du_new = jnp.where(first, jnp.inf,
+                           jnp.max(jnp.abs(U_new - U), axis=(0, 1))
+                           / jnp.maximum(jnp.max(jnp.abs(U_new), axis=(0, 1)), 1e-300))
+        i_new = jnp.where(first, i, i + 1)
         hist = record(hist, i_new, Y_new - target, Y_new, U_new)
         done_ok = converged(Y_new - target, Y_new, du_new)
         unreachable = (streak >= INFEASIBLE_STREAK) & ~done_ok
@@ -189,18 +204,23 @@ def iterate(U0: Float[Array, "N m ..."], evaluate: Callable, update: Callable,
         if not batch and not unrolled:
             return new
         # A batch: scenarios already done keep their carry (trailing batch axes broadcast).
-        active = running(carry)
+        active = first | running(carry)
         return jax.tree.map(lambda n, o: jnp.where(active, n, o), new, carry)
 
-    init = (U0, states0, Y0, jnp.full(batch, jnp.inf), jnp.broadcast_to(jnp.asarray(0), batch),
-            jnp.zeros(batch, dtype=bool),
+    init = (U0, jax.tree.map(lambda a: jnp.zeros(a.shape, a.dtype), states_like),
+            jnp.zeros(Y_like.shape, Y_like.dtype), jnp.full(batch, jnp.inf),
+            jnp.broadcast_to(jnp.asarray(0), batch), jnp.zeros(batch, dtype=bool),
             jnp.full(batch, Status.MAX_ITERATIONS, dtype=jnp.int32), hist0,
             jnp.zeros(batch, dtype=jnp.int32))
     if unrolled:
-        final, _ = jax.lax.scan(lambda carry, _: (body(carry), None), init, None,
-                                length=options.max_iter)
+        final, _ = jax.lax.scan(lambda c, first: (body(c, first), None), init,
+                                jnp.arange(options.max_iter + 1) == 0)
     else:
-        final = jax.lax.while_loop(lambda carry: jnp.any(running(carry)), body, init)
+        # (carry, first): `first` is a scalar of its own, so `lax.cond` branches on it
+        # (under a plain `vmap` of this loop JAX batches it, and the cond becomes a select)
+        final, _ = jax.lax.while_loop(
+            lambda cf: cf[1] | jnp.any(running(cf[0])),
+            lambda cf: (body(*cf), jnp.asarray(False)), (init, jnp.asarray(True)))
     U, states, _, _, i, _, status, hist, _ = final
     return IterationResult(controls=U, model_states=states, status=status, iterations=i,
                            history=hist)
