@@ -82,24 +82,48 @@ def score(method: str, params: ScenarioParams, controls, states, status, iterati
     plant's chief, `params.plant`) and compute the metrics (docs/conventions.md, what a solve
     reports). `truth_states` skips the re-simulation when the method already ran on the truth
     plant under these controls; `verify=False` skips it altogether (truth states, terminal error
-    and %ρ_e are then NaN: for timing the solver alone). `plant`: the model re-simulated
-    (default the inertial truth; `default_plant` of the method's model)."""
-    if not verify:
-        truth_states = jnp.full(states.shape[:-1] + (6,), jnp.nan)
-    elif truth_states is None:
-        plant = MODELS["truth"] if plant is None else plant
-        truth = simulate(plant, params.plant, initial_state(params), controls, params.dt,
-                         throw=False)
-        status = jnp.where(truth.success, status, Status.FAILED)
-        truth_states = truth.states
+    and %ρ_e are then NaN: for timing the solver alone, or to verify later with
+    `verify_solution`). `plant`: the model re-simulated (default the inertial truth;
+    `default_plant` of the method's model)."""
     target = target_state(params)
     effort, delta_v = control_metrics(controls, params.dt)
-    if verify:
-        status = jnp.where(jnp.all(jnp.isfinite(truth_states[-1])), status, Status.DIVERGED)
-    return Solution(
+    nan_truth = jnp.full(states.shape[:-1] + (6,), jnp.nan)
+    solution = Solution(
         method=method, status=status.astype(jnp.int32), iterations=jnp.asarray(iterations),
-        controls=controls, ts=params.times, states=states, truth_states=truth_states,
-        target=target, terminal_error=truth_states[-1] - target,
+        controls=controls, ts=params.times, states=states, truth_states=nan_truth,
+        target=target, terminal_error=nan_truth[-1] - target,
         predicted_terminal_error=states[-1] - target,
-        rho_error_pct=rho_error_pct(truth_states[-1], target), effort=effort,
+        rho_error_pct=rho_error_pct(nan_truth[-1], target), effort=effort,
         delta_v=delta_v, history=history or {}, info=info or {})
+    if not verify:
+        return solution
+    if truth_states is None:
+        return verify_solution(solution, params, plant)
+    return with_truth_states(solution, truth_states)
+
+
+def with_truth_states(solution: Solution, truth_states, success=True) -> Solution:
+    """`solution` with its truth-plant fields from `truth_states` (N+1, 6): the terminal error
+    and %ρ_e, and the status `failed` unless the simulation succeeded (`success`), `diverged`
+    if its final state is not finite."""
+    status = jnp.where(success, solution.status, Status.FAILED)
+    status = jnp.where(jnp.all(jnp.isfinite(truth_states[-1])), status, Status.DIVERGED)
+    final = truth_states[-1]
+    return eqx.tree_at(
+        lambda s: (s.status, s.truth_states, s.terminal_error, s.rho_error_pct), solution,
+        (status.astype(jnp.int32), truth_states, final - solution.target,
+         rho_error_pct(final, solution.target)))
+
+
+def verify_solution(solution: Solution, params: ScenarioParams, plant=None) -> Solution:
+    """Re-simulate `solution.controls` on `plant` (default the inertial truth) from the
+    scenario's initial state with the real plant's chief (`params.plant`), and fill in the
+    truth fields (`with_truth_states`): what `score` does unless `verify=False`.
+
+    The re-simulation is `simulate`, compiled once per plant and N: an eager `sff_jax.solve`
+    of MPSP or G-MPSP compiles its solver without it and calls this, so every such solve in
+    a process shares one compiled re-simulation (under an outer `jit` it is inlined)."""
+    plant = MODELS["truth"] if plant is None else plant
+    truth = simulate(plant, params.plant, initial_state(params), solution.controls, params.dt,
+                     throw=False)
+    return with_truth_states(solution, truth.states, truth.success)

@@ -31,7 +31,7 @@ from sff_jax._dynamics.model import Model, default_plant, get_model, is_builtin
 from sff_jax._scenario.params import ScenarioParams
 from sff_jax._scenario.relative_orbit import initial_state
 from sff_jax._scenario.scenario import Scenario
-from sff_jax._solve.solution import Solution, score
+from sff_jax._solve.solution import Solution, score, verify_solution
 from sff_jax._static_programming.gmpsp import (
     ADJOINT,
     FORWARD,
@@ -321,6 +321,11 @@ def default_model_name(solver: AbstractSolver, params) -> str:
     return "truth"
 
 
+def _traced(tree) -> bool:
+    """Whether any leaf of `tree` is a JAX tracer (the call is inside jit, vmap or grad)."""
+    return any(isinstance(leaf, jax.core.Tracer) for leaf in jax.tree.leaves(tree))
+
+
 @eqx.filter_jit
 def _compiled_solve(params, solver, model, guess, adjoint, verify):
     """One compiled program per (solver, model structure, guess kind, adjoint, verify, N):
@@ -367,7 +372,13 @@ def solve(params: ScenarioParams | Scenario, solver: AbstractSolver, *,
     else:
         if isinstance(params, Scenario):
             params = params.params()
-        solution = _compiled_solve(params, solver, model, guess, adjoint, verify)
+        # Called eagerly, MPSP and G-MPSP compile without the truth re-simulation, which
+        # then runs as its own program (`verify_solution`), compiled once per plant and N
+        # for every solve of the process; traced (jit, vmap, grad), it is inlined.
+        apart = verify and solver.iterative and not _traced((params, model, guess))
+        solution = _compiled_solve(params, solver, model, guess, adjoint, verify and not apart)
+        if apart:
+            solution = verify_solution(solution, params, default_plant(model))
     if throw:
         solution = eqx.error_if(solution, solution.status != Status.CONVERGED,
                                 f"the {solver.method} solve did not converge")

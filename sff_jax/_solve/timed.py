@@ -8,8 +8,9 @@ from collections.abc import Callable
 import jax
 import numpy as np
 
+from sff_jax._dynamics.model import default_plant, get_model
 from sff_jax._scenario.scenario import Scenario
-from sff_jax._solve.solution import Solution
+from sff_jax._solve.solution import Solution, verify_solution
 from sff_jax._solve.solvers import (
     FATROP,
     GMPSP,
@@ -115,18 +116,32 @@ def solve_timed(scenario: Scenario, method: str = "lqr", *, max_iter: int | None
                      wall_s=time.perf_counter() - t0)
     params = scenario.params()
     model = model or default_model(method, scenario)
+    # MPSP and G-MPSP compile without the truth re-simulation, which is its own program
+    # (`verify_solution`), shared by every solve of the same N in the process (`compare`).
+    apart = solver.iterative
+
     def run(p):
-        return solve(p, solver, model=model, guess=guess)
+        return solve(p, solver, model=model, guess=guess, verify=not apart)
 
     run.__name__ = f"solve_{method.replace('-', '_')}"  # names the compiled program
     phase("compiling")
     t0 = time.perf_counter()
     compiled = jax.jit(run).lower(params).compile()
+    if apart:
+        plant = default_plant(get_model(model))
+        verify = _VERIFY.lower(compiled.out_info, params, plant).compile()
     t1 = time.perf_counter()
     phase("solving")
-    solution = jax.block_until_ready(compiled(params))
+    solution = compiled(params)
+    if apart:
+        solution = verify(solution, params)
+    solution = jax.block_until_ready(solution)
     t2 = time.perf_counter()
     return Timed(solution=solution, compile_s=t1 - t0, wall_s=t2 - t1)
+
+
+_VERIFY = jax.jit(verify_solution, static_argnums=2)
+"""The truth re-simulation of a CLI solve (built-in models: the plant is hashable)."""
 
 
 def history_rows(solution: Solution) -> list[dict]:
