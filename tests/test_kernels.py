@@ -97,10 +97,10 @@ def test_matmul_last_is_a_batched_matrix_product():
 
 
 @pytest.mark.parametrize("model", ["hcw", "kepler", "j2", "truth"])
-def test_looped_rk4_stages_give_the_unrolled_step_and_its_jacobians(model):
-    """`DiscreteMap.step_looped` (the RK4 stages as a loop, which the MPSP reference
-    differentiates) is `step`'s arithmetic, and `jacobians` is `jax.jacfwd` of `step` at every
-    step, to rounding (separately compiled programs may fuse differently)."""
+def test_step_jacobians_match_central_differences_of_the_step(model):
+    """`DiscreteMap.jacobians` (the MPSP reference's ∂F_k/∂X_k, ∂F_k/∂U_k of all steps at
+    once) at the first, a middle and the last step, against central differences of `step`
+    itself (no automatic differentiation in the reference)."""
     params = sj.get_scenario("thesis-mpsp-ecc").replace(tf_s=40.0).params()
     fmap = sj.DiscreteMap(sj.get_model(model), "rk4")
     dyn, dt = params.dynamics, params.dt
@@ -108,13 +108,24 @@ def test_looped_rk4_stages_give_the_unrolled_step_and_its_jacobians(model):
     U = 1e-6 * jnp.cos(jnp.arange(3 * params.n_steps, dtype=jnp.float64)).reshape(-1, 3)
     chiefs = fmap.chiefs(params.n_steps, dyn, dt)
     states = fmap.rollout(x0, U, dyn, dt, chiefs)
-    chief0 = jax.tree.map(lambda leaf: leaf[0], chiefs)
-    np.testing.assert_array_equal(fmap.step_looped(chief0, states[0], U[0], dyn, dt),
-                                  fmap.step(chief0, states[0], U[0], dyn, dt))
-    reference = jax.vmap(jax.jacfwd(fmap.step, argnums=(1, 2)),
-                         in_axes=(0, 0, 0, None, None))(chiefs, states[:-1], U, dyn, dt)
-    for ours, ref in zip(fmap.jacobians(chiefs, states, U, dyn, dt), reference, strict=True):
-        np.testing.assert_allclose(ours, ref, rtol=1e-14, atol=1e-14 * np.abs(ref).max())
+    A, Bu = fmap.jacobians(chiefs, states, U, dyn, dt)
+    step = jax.jit(fmap.step)
+    for k in (0, params.n_steps // 2, params.n_steps - 1):
+        chief = jax.tree.map(lambda leaf, k=k: leaf[k], chiefs)
+        x, u = np.asarray(states[k]), np.asarray(U[k])
+        # steps: 1e-6 of the state's size; 1e-5 km/s² for the controls (F is near-affine in
+        # U, and a smaller step loses the O(Δt²h) change of X to rounding)
+        for ours, arg, h in ((A[k], x, 1e-6 * np.abs(x).max()), (Bu[k], u, 1e-5)):
+            cols = []
+            for j in range(arg.size):
+                e = np.zeros(arg.size)
+                e[j] = h
+                plus = (x + e, u) if arg is x else (x, u + e)
+                minus = (x - e, u) if arg is x else (x, u - e)
+                cols.append((np.asarray(step(chief, *plus, dyn, dt))
+                             - np.asarray(step(chief, *minus, dyn, dt))) / (2 * h))
+            fd = np.stack(cols, axis=1)
+            np.testing.assert_allclose(ours, fd, rtol=0, atol=1e-9 * np.abs(fd).max())
 
 
 @pytest.mark.parametrize("method", list(TABLEAUX))

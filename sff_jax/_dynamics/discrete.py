@@ -17,9 +17,6 @@ from sff_jax._scenario.params import DynamicsParams
 SCHEMES = ("euler", "rk4")
 RK4_NODES = (0.0, 0.5, 1.0)
 """The distinct stage times of the RK4 step, as fractions of Δt."""
-RK4_STAGES = ((0.0, 1.0, 0), (0.5, 2.0, 1), (0.5, 2.0, 1), (1.0, 1.0, 2))
-"""Per RK4 stage: (its state increment a_i, its weight w_i in Σ w_i k_i / 6, the index of its
-time in `RK4_NODES`); stage i evaluates k_i = f(t_k + a_iΔt, X_k + a_iΔt·k_{i−1}, U_k)."""
 
 
 def chiefs_at_nodes(model: Model, params: DynamicsParams, n_steps: int, dt: ScalarLike,
@@ -90,38 +87,15 @@ class DiscreteMap(eqx.Module):
         k4 = f(c1, x + dt * k3, u, params)
         return x + dt / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
 
-    def step_looped(self, chief, x: Array, u: Control, params: DynamicsParams,
-                    dt: ScalarLike) -> Array:
-        """`step` with the RK4 stages as a four-step `lax.scan` (`RK4_STAGES`): the same
-        arithmetic in the same order (equal to `step` bit for bit), with one copy of the field
-        in the compiled program instead of four. For vectorised work over all steps at once
-        (`jacobians`), where the loop runs four times in all; inside a sequential scan over
-        the steps the unrolled `step` is faster."""
-        if self.scheme == "euler":
-            return self.step(chief, x, u, params, dt)
-        stage_chiefs = jax.tree.map(lambda *c: jnp.stack([c[j] for *_, j in RK4_STAGES]),
-                                    *chief)
-        a = jnp.asarray([s[0] for s in RK4_STAGES])
-        w = jnp.asarray([s[1] for s in RK4_STAGES])
-
-        def stage(carry, a_w_chief):
-            k, acc = carry
-            a_i, w_i, chief_i = a_w_chief
-            k = self.model.field(chief_i, x + a_i * dt * k, u, params)
-            return (k, acc + w_i * k), None
-
-        zero = jnp.zeros_like(x)
-        (_, acc), _ = jax.lax.scan(stage, (zero, zero), (a, w, stage_chiefs))
-        return x + dt / 6.0 * acc
-
     def jacobians(self, chiefs, states: Float[Array, "N+1 n"], controls: Float[Array, "N m"],
                   params: DynamicsParams, dt: ScalarLike) -> tuple[Array, Array]:
         """(∂F_k/∂X_k (N, n, n), ∂F_k/∂U_k (N, n, m)) of every step at once about the
-        states X_0…X_N under `controls`: one `jax.jacfwd` of `step_looped`, vectorised over
-        the steps (at N = 2000 on the truth model, at XLA's level 0, this program compiles in
-        1.9 s against 3.5 s with the unrolled `step`, runs as fast, and gives the same
-        Jacobians bit for bit)."""
-        jac = jax.vmap(jax.jacfwd(self.step_looped, argnums=(1, 2)),
+        states X_0…X_N under `controls`: one `jax.jacfwd` of `step`, vectorised over the steps.
+        The RK4 stages stay unrolled: taken through the stages as a four-step loop, the program
+        compiles faster (truth model, N = 2000: 1.9 s against 3.5 s at XLA's level 0) but runs
+        2.4x slower on the Kepler model and 1.3x on J2 at the shipped flags (one MPSP-RK4
+        iteration at batch 1: 2.1 ms -> 3.9 ms), docs/performance.md."""
+        jac = jax.vmap(jax.jacfwd(self.step, argnums=(1, 2)),
                        in_axes=(0, 0, 0, None, None))
         return jac(chiefs, states[:-1], controls, params, dt)
 

@@ -321,6 +321,14 @@ def default_model_name(solver: AbstractSolver, params) -> str:
     return "truth"
 
 
+def verifies_apart(solver: AbstractSolver) -> bool:
+    """Whether an eager solve by `solver` compiles without the truth re-simulation and runs
+    it as a program of its own (`verify_solution`, compiled once per plant and N and shared by
+    every such solve of the process): MPSP and G-MPSP, whose solver programs are the large
+    ones. `solve` does so outside `jit`, `vmap` and `grad`; the CLI's timed solve always."""
+    return solver.iterative
+
+
 def _traced(tree) -> bool:
     """Whether any leaf of `tree` is a JAX tracer (the call is inside jit, vmap or grad)."""
     return any(isinstance(leaf, jax.core.Tracer) for leaf in jax.tree.leaves(tree))
@@ -372,10 +380,8 @@ def solve(params: ScenarioParams | Scenario, solver: AbstractSolver, *,
     else:
         if isinstance(params, Scenario):
             params = params.params()
-        # Called eagerly, MPSP and G-MPSP compile without the truth re-simulation, which
-        # then runs as its own program (`verify_solution`), compiled once per plant and N
-        # for every solve of the process; traced (jit, vmap, grad), it is inlined.
-        apart = verify and solver.iterative and not _traced((params, model, guess))
+        # Traced (jit, vmap, grad), the re-simulation is inlined (`verifies_apart`).
+        apart = verify and verifies_apart(solver) and not _traced((params, model, guess))
         solution = _compiled_solve(params, solver, model, guess, adjoint, verify and not apart)
         if apart:
             solution = verify_solution(solution, params, default_plant(model))

@@ -23,6 +23,7 @@ from sff_jax._solve.solvers import (
     FiniteSDRE,
     default_model_name,
     solve,
+    verifies_apart,
 )
 
 
@@ -116,9 +117,7 @@ def solve_timed(scenario: Scenario, method: str = "lqr", *, max_iter: int | None
                      wall_s=time.perf_counter() - t0)
     params = scenario.params()
     model = model or default_model(method, scenario)
-    # MPSP and G-MPSP compile without the truth re-simulation, which is its own program
-    # (`verify_solution`), shared by every solve of the same N in the process (`compare`).
-    apart = solver.iterative
+    apart = verifies_apart(solver)  # shared by every solve of the same N (`compare`)
 
     def run(p):
         return solve(p, solver, model=model, guess=guess, verify=not apart)

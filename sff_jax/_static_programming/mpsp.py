@@ -2,10 +2,10 @@
 
 Per iteration: roll the discrete map F out under the current controls (one scan), take the
 per-step Jacobians ∂F/∂X, ∂F/∂U of every step at once (`DiscreteMap.jacobians`: `jax.jacfwd`
-vmapped over time, the RK4 stages looped so the program holds one copy of the field), run
-the backward recursion W_k = W_{k+1}∂F_k/∂X_k, B_k = W_{k+1}∂F_k/∂U_k from W_N = ∂h/∂X_N (thesis
-eq. b_coeff) in one scan, and apply the closed-form update. The output map h is the model's
-map to the Hill state (identity for the Hill models; ECI → osculating Hill for the truth).
+vmapped over time), run the backward recursion W_k = W_{k+1}∂F_k/∂X_k, B_k = W_{k+1}∂F_k/∂U_k
+from W_N = ∂h/∂X_N (thesis eq. b_coeff) in one scan, and apply the closed-form update. The
+output map h is the model's map to the Hill state (identity for the Hill models; ECI →
+osculating Hill for the truth).
 """
 
 import equinox as eqx
