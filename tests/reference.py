@@ -6,6 +6,7 @@
 - `hill_to_eci` / `eci_to_hill`: the Hill-frame maps for a Keplerian chief (frame rate h/r²).
 - `elements_to_rv`: classical elements → ECI (Vallado, "Fundamentals of Astrodynamics", alg. 10).
 - `hcw_closed_form`: the HCW state-transition matrix (Vallado §6.8), thesis state order.
+- `central_jacobian`: the Jacobian of any vector function by central differences.
 """
 
 import numpy as np
@@ -94,3 +95,14 @@ def hcw_closed_form(X0, w, t):
     z = z0 * c + vz0 / w * s
     vz = -z0 * w * s + vz0 * c
     return np.array([x, vx, y, vy, z, vz])
+
+
+def central_jacobian(f, x, h):
+    """∂f/∂x (len f(x), len x) by central differences with step `h`, column by column."""
+    x = np.asarray(x, dtype=float)
+    cols = []
+    for j in range(x.size):
+        e = np.zeros(x.size)
+        e[j] = h
+        cols.append((np.asarray(f(x + e)) - np.asarray(f(x - e))) / (2 * h))
+    return np.stack(cols, axis=1)

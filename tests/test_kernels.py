@@ -8,6 +8,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+import reference
 
 import sff_jax as sj
 from sff_jax._dynamics.rk import TABLEAUX, rk_step, stage_nodes
@@ -115,16 +116,11 @@ def test_step_jacobians_match_central_differences_of_the_step(model):
         x, u = np.asarray(states[k]), np.asarray(U[k])
         # steps: 1e-6 of the state's size; 1e-5 km/s² for the controls (F is near-affine in
         # U, and a smaller step loses the O(Δt²h) change of X to rounding)
-        for ours, arg, h in ((A[k], x, 1e-6 * np.abs(x).max()), (Bu[k], u, 1e-5)):
-            cols = []
-            for j in range(arg.size):
-                e = np.zeros(arg.size)
-                e[j] = h
-                plus = (x + e, u) if arg is x else (x, u + e)
-                minus = (x - e, u) if arg is x else (x, u - e)
-                cols.append((np.asarray(step(chief, *plus, dyn, dt))
-                             - np.asarray(step(chief, *minus, dyn, dt))) / (2 * h))
-            fd = np.stack(cols, axis=1)
+        fd_x = reference.central_jacobian(lambda x_, c=chief, u=u: step(c, x_, u, dyn, dt), x,
+                                          1e-6 * np.abs(x).max())
+        fd_u = reference.central_jacobian(lambda u_, c=chief, x=x: step(c, x, u_, dyn, dt), u,
+                                          1e-5)
+        for ours, fd in ((A[k], fd_x), (Bu[k], fd_u)):
             np.testing.assert_allclose(ours, fd, rtol=0, atol=1e-9 * np.abs(fd).max())
 
 
