@@ -42,6 +42,10 @@ def test_solver_programs_are_stored_and_found(tmp_path):
     # and an identical solve in a fresh process would read it (key: program + versions + flags).
     env = {k: v for k, v in os.environ.items() if k != "JAX_COMPILATION_CACHE_DIR"}
     env["SFF_JAX_CACHE_DIR"] = str(tmp_path / "xla")
+    # JAX writes only programs that took >= 1 s to compile (its default threshold), and
+    # verify_solution's compile is about that long: store everything, so what the first process
+    # writes does not depend on how fast this machine compiled it.
+    env["JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS"] = "0"
     command = [sys.executable, "-m", "sff_jax", "solve", "--method", "mpsp", "--scheme",
                "euler", "--max-iter", "3", "--scenario", "thesis-mpsp-ecc", "--json"]
     first = subprocess.run(command, env=env, capture_output=True, text=True, timeout=600)
