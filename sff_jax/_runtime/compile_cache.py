@@ -10,7 +10,9 @@ programs can be stored: no host callbacks inside them (see `Integrator.solve_int
 except `bench` (which measures compile time and so runs with the cache off). Where the cache
 lives: `JAX_COMPILATION_CACHE_DIR` if you set it (JAX reads it itself; yours wins), else
 `SFF_JAX_CACHE_DIR`, else `~/.cache/sff_jax/xla`; `SFF_JAX_CACHE_DIR=off` turns it off. The
-directory grows with every new program shape; deleting it is always safe.
+directory grows with every new program shape; deleting it is always safe. JAX stores only
+programs that took at least `jax_persistent_cache_min_compile_time_secs` (1 s) to compile
+(docs/runtime.md).
 """
 
 import contextlib
