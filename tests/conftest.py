@@ -14,7 +14,7 @@ kernels, except those of the run-bound notebooks in tests/test_notebooks.py): th
 dominated by compiling many programs once each, and level 0 halves compile time here (an
 MPSP-RK4 solve on the truth plant: 15.4 s -> 7.7 s; it then runs ~2.5x slower) while leaving
 the arithmetic the same. `tests/test_compile_options.py` checks, in a subprocess with the
-shipped flags alone, that solves agree with level 0 to rounding. Set
+shipped flags alone, that solves agree with the suite's flags to rounding. Set
 `SFF_JAX_TEST_SHIPPED_XLA=1` to run the whole suite with the shipped flags instead.
 
 The suite also leaves out XLA:CPU's LLVM alias metadata (the three `xla_llvm_enable_*_metadata`
@@ -24,6 +24,13 @@ MPSP-RK4 gradient at level 0: 16.5 s -> 11.9 s to compile, bit for bit the same 
 is not shipped: at the shipped level it makes the batch-last bench kernels 2.6-3.9x slower to
 run (MPSP-RK4 and MPSP-Euler at batch 1024), so only the suite, which compiles far more than it
 runs, uses it.
+
+The whole suite, run-bound work included, also compiles fused kernels with XLA:CPU's older loop
+emitters (`TEST_EMITTER_FLAG`, `xla_cpu_use_fusion_emitters=false`): on the Intel Xeon VM
+(2026-12-18) they compile an MPSP-RK4 solve on the truth plant in 1.9 s instead of 3.4 s at
+level 0 (5.2 s -> 3.4 s at the shipped level) and the notebooks run 8-19 % faster (06: 102 s
+-> 85 s at the shipped level). Not shipped either: they run the batch-last bench kernels up to
+~20 % slower (MPSP-RK4 at batch 64: 0.87 -> 1.07 ms per iteration per scenario).
 
 Level 0 is a bad trade for the few tests whose time is spent running rather than compiling:
 an infinite-time SDRE, which re-solves a CARE every step, runs ~13x slower at level 0 (the
@@ -44,9 +51,13 @@ _IS_WORKER = "PYTEST_XDIST_WORKER" in os.environ
 TEST_XLA_FLAG = ("--xla_backend_optimization_level=0 --xla_llvm_enable_alias_scope_metadata=false"
                  " --xla_llvm_enable_noalias_metadata=false"
                  " --xla_llvm_enable_invariant_load_metadata=false")
-if os.environ.get("SFF_JAX_TEST_SHIPPED_XLA") != "1" and \
-        "xla_backend_optimization_level" not in os.environ.get("XLA_FLAGS", ""):
-    os.environ["XLA_FLAGS"] = f"{os.environ.get('XLA_FLAGS', '')} {TEST_XLA_FLAG}".strip()
+TEST_EMITTER_FLAG = "--xla_cpu_use_fusion_emitters=false"
+"""XLA:CPU's older loop emitters for fused kernels: the whole suite, run-bound work included."""
+if os.environ.get("SFF_JAX_TEST_SHIPPED_XLA") != "1":
+    if "xla_backend_optimization_level" not in os.environ.get("XLA_FLAGS", ""):
+        os.environ["XLA_FLAGS"] = f"{os.environ.get('XLA_FLAGS', '')} {TEST_XLA_FLAG}".strip()
+    if "xla_cpu_use_fusion_emitters" not in os.environ["XLA_FLAGS"]:
+        os.environ["XLA_FLAGS"] = f"{os.environ['XLA_FLAGS']} {TEST_EMITTER_FLAG}".strip()
 _OWN_CACHE = None
 if not _IS_WORKER and not os.environ.get("JAX_COMPILATION_CACHE_DIR"):
     _OWN_CACHE = tempfile.mkdtemp(prefix="sff_jax_test_xla_cache_")
@@ -61,19 +72,27 @@ SHIPPED_OPTIMISATION = {"xla_backend_optimization_level": 3,
                         "xla_llvm_enable_alias_scope_metadata": True,
                         "xla_llvm_enable_noalias_metadata": True,
                         "xla_llvm_enable_invariant_load_metadata": True}
-"""XLA's own defaults for what `TEST_XLA_FLAG` changes: what a user's `sff_jax` compiles with."""
+"""XLA's own defaults for what `TEST_XLA_FLAG` changes (the shipped optimisation level;
+`TEST_EMITTER_FLAG` still applies)."""
+
+
+def run_bound_xla_flags(flags: str | None = None) -> str:
+    """`flags` (default: this process's `XLA_FLAGS`) without `TEST_XLA_FLAG`: what a
+    subprocess or notebook kernel whose time is spent running code compiles with (the
+    shipped optimisation level; `TEST_EMITTER_FLAG` stays)."""
+    flags = os.environ.get("XLA_FLAGS", "") if flags is None else flags
+    return " ".join(flags.replace(TEST_XLA_FLAG, "").split())
 
 
 def shipped_xla_flags(flags: str | None = None) -> str:
-    """`flags` (default: this process's `XLA_FLAGS`) without `TEST_XLA_FLAG`: what a
-    subprocess or notebook kernel gets to compile with the shipped options (run-bound work)."""
-    flags = os.environ.get("XLA_FLAGS", "") if flags is None else flags
-    return flags.replace(TEST_XLA_FLAG, "").strip()
+    """`flags` (default: this process's `XLA_FLAGS`) without anything the suite adds: what a
+    user's `sff_jax` compiles with."""
+    return " ".join(run_bound_xla_flags(flags).replace(TEST_EMITTER_FLAG, "").split())
 
 
 def shipped_jit(fn, **jit_options):
-    """`jax.jit(fn, **jit_options)` compiled with the shipped options, not the suite's level 0
-    without alias metadata (for run-bound tests: module doc)."""
+    """`jax.jit(fn, **jit_options)` compiled at the shipped optimisation level, not the suite's
+    level 0 without alias metadata (for run-bound tests: module doc)."""
     return jax.jit(fn, compiler_options=SHIPPED_OPTIMISATION, **jit_options)
 
 

@@ -1,6 +1,7 @@
-"""The suite compiles at XLA backend optimisation level 0 (tests/conftest.py); users run the
-shipped flags. The two agree to rounding: the same solves in a subprocess with the shipped
-flags alone give the same statuses and iteration counts, and efforts equal to 1e-12 relative."""
+"""The suite compiles at XLA backend optimisation level 0 with the older fused-kernel emitters
+(tests/conftest.py); users run the shipped flags. The two agree to rounding: the same solves in
+a subprocess with the shipped flags alone give the same statuses and iteration counts, and
+efforts equal to 1e-12 relative."""
 
 import json
 import os

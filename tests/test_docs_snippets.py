@@ -12,7 +12,7 @@ import sys
 from pathlib import Path
 
 import pytest
-from conftest import shipped_xla_flags
+from conftest import run_bound_xla_flags
 
 DOCS = Path(__file__).resolve().parents[1] / "docs"
 BLOCK = re.compile(r"^```(python|bash)\n(.*?)^```", re.S | re.M)
@@ -54,7 +54,7 @@ def test_the_python_on_a_docs_page_runs_as_pasted(page, tmp_path):
         assert done.returncode == 0, done.stderr[-3000:]
     env = dict(os.environ, MPLBACKEND="Agg")
     if page in RUN_BOUND:
-        env["XLA_FLAGS"] = shipped_xla_flags()
+        env["XLA_FLAGS"] = run_bound_xla_flags()
     done = subprocess.run([sys.executable, "-c", script], cwd=tmp_path, capture_output=True,
                           text=True, timeout=900, env=env)
     assert done.returncode == 0, f"{page}:\n{done.stderr[-3000:]}"

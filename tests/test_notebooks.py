@@ -12,7 +12,7 @@ from pathlib import Path
 
 import nbformat
 import pytest
-from conftest import shipped_xla_flags
+from conftest import run_bound_xla_flags
 from nbclient import NotebookClient
 
 NOTEBOOKS = sorted((Path(__file__).resolve().parents[1] / "notebooks").glob("*.ipynb"))
@@ -46,7 +46,7 @@ def test_notebook_executes(path, monkeypatch, tmp_path):
                             resources={"metadata": {"path": str(path.parent)}})
     flags = os.environ.get("XLA_FLAGS")
     if path.stem in RUN_BOUND and flags is not None:  # the kernel inherits the environment
-        os.environ["XLA_FLAGS"] = shipped_xla_flags(flags)
+        os.environ["XLA_FLAGS"] = run_bound_xla_flags(flags)
     try:
         client.execute()
     finally:
