@@ -18,8 +18,9 @@ each chunk the loop runs with the batch last and calls `chunk_update` (this kern
 second-order Hill models under the Euler map, the acceleration-rows kernel of
 `sff_jax._static_programming.hill_kernel`) and `chunk_evaluate` (its evaluation of Y_N) directly,
 so nothing is
-transposed inside the loop. G-MPSP's forward rollout and adjoint use the same wrapper around
-each call. The results are the same sums in another order (agreement to rounding, tested).
+transposed inside the loop; G-MPSP's iteration runs the same way (`iterations_batch_last`)
+with its fixed-step forward rollout and its adjoint kernel. The results are the same sums in
+another order (agreement to rounding, tested).
 
 The states the update linearises about are the ones the previous evaluation of Y_N rolled
 out: the iteration's carry holds them, batch last inside each chunk, so each iteration
@@ -203,13 +204,47 @@ def batched_iterations(fmap: DiscreteMap, single_update, options: IterationOptio
 
     Under `vmap` (`batched=True`) the iteration itself runs batch last, one chunk of `CHUNK`
     scenarios at a time, calling the chunk kernels (`chunk_update` or `hill_chunk_update`,
-    `chunk_evaluate`) directly: the loop carries the controls as (N, m, G), so the inputs (the
-    chief values above all) are laid out batch last once per solve, not once per update and
-    evaluation as when only the update and the evaluation are `batch_last` functions inside a
-    vmapped loop (XLA does not hoist those transposes out of the loop). Each chunk stops when
-    its own scenarios are done; results are the same sums as the one-scenario code (to
-    rounding). `batched=False`: the one-scenario iteration alone (plain `vmap`);
-    `unrolled=True`: its fixed-length, differentiable form (`iterate`), one scenario only.
+    `chunk_evaluate`) directly (`iterations_batch_last`). `batched=False`: the one-scenario
+    iteration alone (plain `vmap`); `unrolled=True`: its fixed-length, differentiable form
+    (`iterate`), one scenario only.
+    """
+    fused = batched and _hill(fmap)  # the Hill/Euler chunk kernel rolls out in its update
+
+    def single_evaluate(U, x0, chiefs, dyn, dt):
+        if fused:  # the same carry as the fused chunk kernel's
+            return (), fmap.model.to_hill(fmap.terminal(x0, U, dyn, dt, chiefs), dyn)
+        states = fmap.rollout(x0, U, dyn, dt, chiefs)
+        return states, fmap.model.to_hill(states[-1], dyn)
+
+    if _hill(fmap):
+        def kernel(U, states, *args):
+            return hill_chunk_update(fmap, U, *args)
+    else:
+        def kernel(*args):
+            return chunk_update(fmap, *args)
+    return iterations_batch_last(single_evaluate, single_update,
+                                 lambda *a: chunk_evaluate(fmap, *a), kernel, options,
+                                 batched=batched, unrolled=unrolled)
+
+
+def iterations_batch_last(single_evaluate, single_update, chunk_evaluate, chunk_update,
+                          options: IterationOptions, batched: bool = True,
+                          unrolled: bool = False):
+    """`iterations(U0, x0, chiefs, dyn, dt, r_k, target, limits) -> IterationResult`: the
+    MPSP/G-MPSP iteration (`iterate`) with `evaluate(U, x0, chiefs, dyn, dt) -> (states,
+    Y_N)` and `update(U, states, x0, dY, chiefs, dyn, dt, r_k, limits) -> (U_new, cond,
+    infeasible)` (`chiefs`: whatever pytree of chief quantities the two need).
+
+    For one scenario, or under a plain `vmap` with `batched=False`, the loop calls the
+    one-scenario functions. Under `vmap` (`batched=True`) the loop itself runs batch last on
+    each chunk of `CHUNK` scenarios (`batch_last`) and calls the chunk functions, whose every
+    argument and output has the batch as its last axis: the loop carries the controls as
+    (N, m, G), so the inputs (the chief values above all) are laid out batch last once per
+    solve, not once per update and evaluation as when only the update and the evaluation are
+    `batch_last` functions inside a vmapped loop (XLA does not hoist those transposes out of
+    the loop). Each chunk stops when its own scenarios are done; the results are the same sums
+    as the one-scenario code (to rounding). `unrolled=True`: the fixed-length, differentiable
+    form of the one-scenario loop.
     """
     def driver(evaluate, update):
         def iterations(U0, x0, chiefs, dyn, dt, r_k, target, limits):
@@ -220,25 +255,10 @@ def batched_iterations(fmap: DiscreteMap, single_update, options: IterationOptio
 
         return iterations
 
-    fused = batched and _hill(fmap)  # the Hill/Euler chunk kernel rolls out in its update
-
-    def single_evaluate(U, x0, chiefs, dyn, dt):
-        if fused:  # the same carry as the fused chunk kernel's
-            return (), fmap.model.to_hill(fmap.terminal(x0, U, dyn, dt, chiefs), dyn)
-        states = fmap.rollout(x0, U, dyn, dt, chiefs)
-        return states, fmap.model.to_hill(states[-1], dyn)
-
     single = driver(single_evaluate, single_update)
     if not batched:
         return single
-    if _hill(fmap):
-        def kernel(U, states, *args):
-            return hill_chunk_update(fmap, U, *args)
-    else:
-        def kernel(*args):
-            return chunk_update(fmap, *args)
-    chunk = driver(lambda *a: chunk_evaluate(fmap, *a), kernel)
-    return batch_last(single, chunk)
+    return batch_last(single, driver(chunk_evaluate, chunk_update))
 
 
 def batched_linear_feedback_rollout(fmap: DiscreteMap, batched: bool = True):

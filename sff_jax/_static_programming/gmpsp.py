@@ -193,34 +193,58 @@ def gmpsp_run(params: ScenarioParams, model: Model, *, guess: str = "lqr", contr
     x0_hill = initial_state(params)
     x0 = m.initial_state(x0_hill, dyn)
     integrator = Integrator(rtol=rtol, atol=atol, throw=False)
-
-    def single_rollout(U, x0, chiefs, dyn, dt):
-        return fixed_step_rollout(m, dyn, x0, U, dt, forward, chiefs)
-
-    rollout = (_batch_last.batch_last(
-        single_rollout, lambda *a: fixed_step_rollout_last(m, *a, method=forward))
-        if batch_last else single_rollout)
-
-    def evaluate(U):
-        if forward == "adaptive":
-            states = simulate(m, dyn, x0_hill, U, dt, rtol=rtol, atol=atol,
-                              throw=False).model_states
-        else:
-            states = rollout(U, x0, fwd_chiefs, dyn, dt)
-        return states, m.to_hill(states[-1], dyn)
+    r_k = dt * params.r_weight
+    chunk_kernel = hill_gmpsp_chunk_update if m.second_order else gmpsp_chunk_update
 
     def single_update(U, states, dY, adj_chiefs, dyn, dt, r_k, limits):
         B = _sensitivities(m, dyn, dt, U, states, backward, adj_chiefs, integrator)
         return closed_form_update(B, U, dY, r_k, limits)
 
-    # Under vmap, a fixed-step adjoint runs batch last
-    # (`sff_jax._static_programming.batch_last.batch_last`), with the acceleration-rows
-    # structure for the second-order Hill models.
-    chunk_kernel = hill_gmpsp_chunk_update if m.second_order else gmpsp_chunk_update
+    if forward != "adaptive" and backward != "adaptive":
+        # Under vmap the whole iteration runs batch last, chunk by chunk (the fixed-step
+        # forward rollout and the adjoint kernel called directly, with the acceleration-rows
+        # structure for the second-order Hill models): `iterations_batch_last`.
+        def evaluate_with(rollout, to_hill):
+            def evaluate(U, x0, chiefs, dyn, dt):
+                states = rollout(U, x0, chiefs[0], dyn, dt)
+                return states, to_hill(states[-1], dyn)
+
+            return evaluate
+
+        def single_rollout(U, x0, chiefs, dyn, dt):
+            return fixed_step_rollout(m, dyn, x0, U, dt, forward, chiefs)
+
+        def chunk_rollout(U, x0, chiefs, dyn, dt):
+            return fixed_step_rollout_last(m, U, x0, chiefs, dyn, dt, forward)
+
+        def single(U, states, x0, dY, chiefs, dyn, dt, r_k, limits):
+            return single_update(U, states, dY, chiefs[1], dyn, dt, r_k, limits)
+
+        def chunk(U, states, x0, dY, chiefs, dyn, dt, r_k, limits):
+            return chunk_kernel(m, backward, U, states, dY, chiefs[1], dyn, dt, r_k, limits)
+
+        iterations = _batch_last.iterations_batch_last(
+            evaluate_with(single_rollout, m.to_hill), single,
+            evaluate_with(chunk_rollout, jax.vmap(m.to_hill, in_axes=-1, out_axes=-1)), chunk,
+            options, batched=batch_last, unrolled=unrolled)
+        result = iterations(U0, x0, (fwd_chiefs, adj_chiefs), dyn, dt, r_k,
+                            target_state(params), params.limits)
+        return Run(controls=result.controls, model_states=result.model_states,
+                   status=result.status, iterations=result.iterations, history=result.history)
+
+    # An adaptive forward or adjoint: the one-scenario loop (plain vmap), with a fixed-step
+    # adjoint still batch last under vmap around each update.
+    def evaluate(U):
+        if forward == "adaptive":
+            states = simulate(m, dyn, x0_hill, U, dt, rtol=rtol, atol=atol,
+                              throw=False).model_states
+        else:
+            states = fixed_step_rollout(m, dyn, x0, U, dt, forward, fwd_chiefs)
+        return states, m.to_hill(states[-1], dyn)
+
     batched = (single_update if backward == "adaptive" or not batch_last
                else _batch_last.batch_last(
                    single_update, lambda *a: chunk_kernel(m, backward, *a)))
-    r_k = dt * params.r_weight
 
     def update(U, states, dY):
         return batched(U, states, dY, adj_chiefs, dyn, dt, r_k, params.limits)
@@ -243,9 +267,11 @@ def solve_gmpsp(params: ScenarioParams, *, model: str | Model = "truth", guess: 
 
     `forward` / `adjoint`: the tableau taking one step per control interval ("dopri8",
     "dopri5", "tsit5", "bosh3"), or "adaptive" (diffrax adaptive Dopri8 with `rtol`/`atol`).
-    Under `jax.vmap`, the fixed-step forward and adjoint run batch last
-    (`fixed_step_rollout_last`, `gmpsp_chunk_update`; `batch_last=False`: plain vmap of the
-    one-scenario code, same results to rounding).
+    Under `jax.vmap`, with a fixed-step forward and adjoint, the whole iteration runs batch
+    last on chunks of scenarios (`sff_jax._static_programming.batch_last.iterations_batch_last`
+    with `fixed_step_rollout_last` and `gmpsp_chunk_update` or, for the second-order Hill
+    models, `hill_gmpsp_chunk_update`; `batch_last=False`: plain vmap of the one-scenario code,
+    same results to rounding).
     `verify=False` skips the truth-plant re-simulation (truth errors NaN; for timing).
     """
     check_integrations(forward, adjoint, names=("forward", "adjoint"))
