@@ -4,7 +4,9 @@ The phase is the backward recursion of the batch-last update (`sff_jax._static_p
 batch_last.chunk_update`): per step, the 6×9 Jacobian of the RK4 step by nine forward-mode
 tangents, then W_k = W_{k+1}∂F_k/∂X_k and B_k = W_{k+1}∂F_k/∂U_k (thesis eq. b_coeff). The
 shipped kernel computes the tangents inside the reverse scan, one step at a time, on a chunk of
-G scenarios. The variants, each checked against it (largest relative difference printed):
+G scenarios (`shipped` here is that recursion, written out as `chunk_update` has it). The
+variants, each checked against it (largest relative difference printed), are timed as
+multiples of the median of the shipped kernel's runs:
 
 - `blocked T`: the Jacobians of T consecutive steps formed at once, vectorised over T × G
   (outside an inner scan of T steps that keeps only the products with W); T = N is "all the
@@ -12,7 +14,7 @@ G scenarios. The variants, each checked against it (largest relative difference 
 - `unroll K`: the shipped scan unrolled K steps per trip;
 - `reverse`: W_{k+1}·[∂F_k/∂X_k, ∂F_k/∂U_k] as six VJPs of the step (one per row of W: fewer
   flops on paper, six cotangents instead of nine tangents and no products with W);
-- `--chunks`: the shipped kernel at other chunk sizes G.
+- `--chunks`: the shipped kernel at other chunk sizes G (timed only).
 
     python benchmarks/jacobian_layouts.py [--N 2000] [--chunk 64] [--repeats 9]
 
@@ -166,27 +168,33 @@ def main():
           f"dtype {jnp.zeros(()).dtype}, jax {jax.__version__}, N {args.N}, chunk {args.chunk}, "
           f"medians of {args.repeats}, ms per scenario")
     inputs = chunk_inputs(args.N, args.chunk)
-    base, compile_s, ref = measure(shipped(), inputs, args.repeats)
-    print(f"{'shipped (tangents in the scan)':<34} {base:8.4f}  compile {compile_s:4.1f} s")
-
-    def row(name, fn):
-        t, compile_s, out = measure(fn, inputs, args.repeats)
-        diff = float(jnp.max(jnp.abs(out - ref)) / jnp.max(jnp.abs(ref)))
-        print(f"{name:<34} {t:8.4f}  compile {compile_s:4.1f} s  {t / base:5.2f}x shipped, "
-              f"max rel diff {diff:.1e}", flush=True)
-
-    for T in (int(v) for v in args.blocks.split(",")):
-        if args.N % T == 0:
-            row(f"blocked T = {T}", blocked(T))
-    for k in (2, 4):
-        row(f"unroll {k}", shipped(k))
-    row("reverse (6 VJPs per step)", reverse)
-    again, _, _ = measure(shipped(), inputs, args.repeats)
-    print(f"{'shipped again':<34} {again:8.4f}")
+    # The shipped kernel runs first, after the variants and in the chunk sweep: the ratios are
+    # against the median of those runs (the machine drifts by tens of percent between them).
+    shipped_ms, compile_s, ref = measure(shipped(), inputs, args.repeats)
+    shipped_runs = [shipped_ms]
+    rows = []
+    for name, fn in ([(f"blocked T = {T}", blocked(T))
+                      for T in (int(v) for v in args.blocks.split(",")) if args.N % T == 0]
+                     + [(f"unroll {k}", shipped(k)) for k in (2, 4)]
+                     + [("reverse (6 VJPs per step)", reverse)]):
+        t, c, out = measure(fn, inputs, args.repeats)
+        rows.append((name, t, c, float(jnp.max(jnp.abs(out - ref)) / jnp.max(jnp.abs(ref)))))
+    shipped_runs.append(measure(shipped(), inputs, args.repeats)[0])
+    chunks = []
     for G in (int(v) for v in args.chunks.split(",")):
-        t, _, _ = measure(shipped(), chunk_inputs(args.N, G), args.repeats)
-        print(f"{f'shipped, chunk {G}':<34} {t:8.4f}", flush=True)
-
+        t = measure(shipped(), chunk_inputs(args.N, G), args.repeats)[0]
+        chunks.append((G, t))
+        if G == args.chunk:
+            shipped_runs.append(t)
+    base = statistics.median(shipped_runs)
+    runs = ", ".join(f"{t:.4f}" for t in shipped_runs)
+    print(f"{'shipped (tangents in the scan)':<34} {base:8.4f}  compile {compile_s:4.1f} s  "
+          f"(median of its runs {runs})")
+    for name, t, c, diff in rows:
+        print(f"{name:<34} {t:8.4f}  compile {c:4.1f} s  {t / base:5.2f}x shipped, "
+              f"max rel diff {diff:.1e}")
+    for G, t in chunks:
+        print(f"{f'shipped, chunk {G}':<34} {t:8.4f}")
 
 if __name__ == "__main__":
     main()

@@ -25,18 +25,20 @@ is not shipped: at the shipped level it makes the batch-last bench kernels 2.6-3
 run (MPSP-RK4 and MPSP-Euler at batch 1024), so only the suite, which compiles far more than it
 runs, uses it.
 
-The whole suite, run-bound work included, also compiles fused kernels with XLA:CPU's older loop
-emitters (`TEST_EMITTER_FLAG`, `xla_cpu_use_fusion_emitters=false`): on the Intel Xeon VM
-(2026-12-18) they compile an MPSP-RK4 solve on the truth plant in 1.9 s instead of 3.4 s at
-level 0 (5.2 s -> 3.4 s at the shipped level) and the notebooks run 8-19 % faster (06: 102 s
--> 85 s at the shipped level). Not shipped either: they run the batch-last bench kernels up to
-~20 % slower (MPSP-RK4 at batch 64: 0.87 -> 1.07 ms per iteration per scenario).
+Every process of the suite that inherits its `XLA_FLAGS`, run-bound work included, also compiles
+fused kernels with XLA:CPU's older loop emitters (`TEST_EMITTER_FLAG`,
+`xla_cpu_use_fusion_emitters=false`): on the Intel Xeon VM (2026-12-18) they compile an MPSP-RK4
+solve on the truth plant in 1.9 s instead of 3.4 s at level 0 (5.2 s -> 3.4 s at the shipped
+level) and the notebooks run 8-19 % faster (06: 102 s -> 85 s at the shipped level). Not shipped
+either: they run MPSP's batch-last kernels slower (batch 64, ms per iteration per scenario:
+MPSP-RK4 0.87 -> 1.07, +22 %; MPSP-Euler +18 %).
 
 Level 0 is a bad trade for the few tests whose time is spent running rather than compiling:
 an infinite-time SDRE, which re-solves a CARE every step, runs ~13x slower at level 0 (the
 thesis-sdre-inf closed loop: 6.6 s against 0.5 s) for a compile only ~1.5x faster. Those tests
 compile their solves with `shipped_jit` (JAX's `compiler_options` for that one program: XLA's
-default level 3, what users run), and the rest of the suite keeps level 0.
+default level 3, what users run, with the suite's older emitters below), and the rest of the
+suite keeps level 0.
 
 Tests marked `slow` (over a minute each here) and the notebooks start first, shared between the
 workers: with `--dist worksteal` the workers then end on short tests and finish together,

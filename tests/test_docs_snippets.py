@@ -18,7 +18,8 @@ DOCS = Path(__file__).resolve().parents[1] / "docs"
 BLOCK = re.compile(r"^```(python|bash)\n(.*?)^```", re.S | re.M)
 RUN_BOUND = {"methods/sdre.md"}
 """Pages whose Python spends its time running (infinite-time SDREs re-solve a CARE every step):
-run with the shipped XLA flags, not the suite's level 0 (tests/conftest.py): 24 s against 59 s."""
+run at the shipped optimisation level, not the suite's level 0 (tests/conftest.py; the suite's
+older fused-kernel emitters still apply): 24 s against 59 s."""
 
 
 def _blocks(page: Path, kind: str) -> list[str]:

@@ -185,7 +185,7 @@ def test_bounded_mpsp_equals_ipopt_at_80_percent_of_the_peak(unbounded_ecc, norm
     assert float(sol.effort) > float(sj.solve(base.params(), sj.MPSP(), model="kepler").effort)
 
 
-def test_bounded_gmpsp_and_batched_mpsp_agree_with_the_reference(unbounded_ecc):
+def test_bounded_gmpsp_and_batched_solves_agree_with_the_reference(unbounded_ecc):
     base, peaks = unbounded_ecc
     s = base.replace(limits=sj.Limits(0.8 * peaks["box"], "box"))
     g = sj.solve(s.params(), sj.GMPSP(), model="kepler")
@@ -196,12 +196,17 @@ def test_bounded_gmpsp_and_batched_mpsp_agree_with_the_reference(unbounded_ecc):
     assert float(g.effort) == pytest.approx(float(m.effort), rel=1e-5)
     scenarios = [s.replace(limits=sj.Limits(f * peaks["box"], "box")) for f in (0.8, 0.9)]
     stacked = jax.tree.map(lambda *v: jnp.stack(v), *[x.params() for x in scenarios])
-    batch = jax.vmap(lambda q: sj.solve(q, sj.MPSP(), model="kepler", verify=False))(stacked)
-    for k, sc in enumerate(scenarios):
-        one = sj.solve(sc.params(), sj.MPSP(), model="kepler", verify=False)
-        np.testing.assert_allclose(np.asarray(batch.controls[k]), np.asarray(one.controls),
-                                   rtol=1e-9, atol=1e-9 * sc.limits.u_max_km_s2)
-        assert int(batch.status[k]) == int(one.status)
+    # batched (each method's batch-last iteration, the limits chunked with the scenarios)
+    # against one solve at a time
+    for solver in (sj.MPSP(), sj.GMPSP()):
+        batch = jax.vmap(lambda q, solver=solver: sj.solve(q, solver, model="kepler",
+                                                           verify=False))(stacked)
+        for k, sc in enumerate(scenarios):
+            one = sj.solve(sc.params(), solver, model="kepler", verify=False)
+            np.testing.assert_allclose(np.asarray(batch.controls[k]), np.asarray(one.controls),
+                                       rtol=1e-9, atol=1e-9 * sc.limits.u_max_km_s2,
+                                       err_msg=solver.method)
+            assert int(batch.status[k]) == int(one.status) == sj.Status.CONVERGED
 
 
 @pytest.mark.parametrize("method", ["mpsp", "gmpsp"])

@@ -19,11 +19,12 @@ NOTEBOOKS = sorted((Path(__file__).resolve().parents[1] / "notebooks").glob("*.i
 
 RUN_BOUND = {"02_lqr_sdre", "04_sweeps", "06_lqr_nn"}
 """Notebooks whose time is spent running compiled code (SDREs re-solving a CARE every step,
-sweeps, the chapter-8 closed loops) rather than compiling it: their kernels get the shipped XLA
-flags, without the suite's optimisation level 0 (tests/conftest.py), which would slow them
-2–5× here. 03 and 05 run SDREs and an Adam loop too, and run faster with the shipped flags
-alone (146 s / 135 s, 132 s / 113 s), but not in the suite, where two workers compile at once
-(level 0: 153 s, 119 s; shipped: 158 s, 138 s): they keep level 0."""
+sweeps, the chapter-8 closed loops) rather than compiling it: their kernels get the shipped
+optimisation level, without the suite's level 0 (tests/conftest.py), which would slow them 2–5×
+here (the suite's older fused-kernel emitters still apply). 03 and 05 run SDREs and an Adam loop
+too, and run faster with the shipped flags alone (146 s / 135 s, 132 s / 113 s), but not in the
+suite, where two workers compile at once (level 0: 153 s, 119 s; shipped: 158 s, 138 s): they
+keep level 0."""
 
 KERNEL_ENV = {"04_sweeps": {"SFF_JAX_STUDY_SAMPLES": "16"},
               "06_lqr_nn": {"SFF_JAX_LQRNN_SAMPLES": "2"}}

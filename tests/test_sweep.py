@@ -173,7 +173,8 @@ run_sweep(base, sweep_table({"e": "0:0.3:3", "rho_f": "5:20:2"}), sys.argv[1], m
 
 
 def test_forced_four_device_cpu_run_equals_one_device(tmp_path):
-    env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=4")
+    env = dict(os.environ, XLA_FLAGS=f"{os.environ.get('XLA_FLAGS', '')} "
+               "--xla_force_host_platform_device_count=4")
     subprocess.run([sys.executable, "-c", FOUR_DEVICES, str(tmp_path / "four")], env=env,
                    check=True, timeout=600)
     meta = json.loads((tmp_path / "four" / "_metadata.json").read_text())

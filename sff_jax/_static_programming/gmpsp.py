@@ -233,13 +233,20 @@ def gmpsp_run(params: ScenarioParams, model: Model, *, guess: str = "lqr", contr
                    status=result.status, iterations=result.iterations, history=result.history)
 
     # An adaptive forward or adjoint: the one-scenario loop (plain vmap), with a fixed-step
-    # adjoint still batch last under vmap around each update.
+    # rollout or adjoint still batch last under vmap around each call.
+    def single_rollout(U, x0, chiefs, dyn, dt):
+        return fixed_step_rollout(m, dyn, x0, U, dt, forward, chiefs)
+
+    rollout = (_batch_last.batch_last(
+        single_rollout, lambda *a: fixed_step_rollout_last(m, *a, method=forward))
+        if batch_last else single_rollout)
+
     def evaluate(U):
         if forward == "adaptive":
             states = simulate(m, dyn, x0_hill, U, dt, rtol=rtol, atol=atol,
                               throw=False).model_states
         else:
-            states = fixed_step_rollout(m, dyn, x0, U, dt, forward, fwd_chiefs)
+            states = rollout(U, x0, fwd_chiefs, dyn, dt)
         return states, m.to_hill(states[-1], dyn)
 
     batched = (single_update if backward == "adaptive" or not batch_last
