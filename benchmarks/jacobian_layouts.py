@@ -23,12 +23,12 @@ ms per scenario (median of repeats, compile apart). Not a test: no thresholds.
 """
 
 import argparse
-import platform
 import statistics
 import time
 
 import jax
 import jax.numpy as jnp
+from roofline import _cpu_model  # benchmarks/ is the script's directory: on sys.path
 
 from sff_jax._batch.bench import bench_scenarios
 from sff_jax._batch.sweep import stack_params
@@ -42,16 +42,6 @@ MODEL = get_model("kepler")
 FMAP = DiscreteMap(MODEL, "rk4")
 STEP = bl.map_last(FMAP).step
 N_X, N_U = 6, 3
-
-
-def _cpu_model() -> str:
-    try:
-        for line in open("/proc/cpuinfo", encoding="utf-8"):
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or "unknown CPU"
 
 
 def chunk_inputs(N: int, G: int):

@@ -196,6 +196,12 @@ def gmpsp_run(params: ScenarioParams, model: Model, *, guess: str = "lqr", contr
     r_k = dt * params.r_weight
     chunk_kernel = hill_gmpsp_chunk_update if m.second_order else gmpsp_chunk_update
 
+    def single_rollout(U, x0, chiefs, dyn, dt):
+        return fixed_step_rollout(m, dyn, x0, U, dt, forward, chiefs)
+
+    def chunk_rollout(U, x0, chiefs, dyn, dt):
+        return fixed_step_rollout_last(m, U, x0, chiefs, dyn, dt, forward)
+
     def single_update(U, states, dY, adj_chiefs, dyn, dt, r_k, limits):
         B = _sensitivities(m, dyn, dt, U, states, backward, adj_chiefs, integrator)
         return closed_form_update(B, U, dY, r_k, limits)
@@ -210,12 +216,6 @@ def gmpsp_run(params: ScenarioParams, model: Model, *, guess: str = "lqr", contr
                 return states, to_hill(states[-1], dyn)
 
             return evaluate
-
-        def single_rollout(U, x0, chiefs, dyn, dt):
-            return fixed_step_rollout(m, dyn, x0, U, dt, forward, chiefs)
-
-        def chunk_rollout(U, x0, chiefs, dyn, dt):
-            return fixed_step_rollout_last(m, U, x0, chiefs, dyn, dt, forward)
 
         def single(U, states, x0, dY, chiefs, dyn, dt, r_k, limits):
             return single_update(U, states, dY, chiefs[1], dyn, dt, r_k, limits)
@@ -234,12 +234,8 @@ def gmpsp_run(params: ScenarioParams, model: Model, *, guess: str = "lqr", contr
 
     # An adaptive forward or adjoint: the one-scenario loop (plain vmap), with a fixed-step
     # rollout or adjoint still batch last under vmap around each call.
-    def single_rollout(U, x0, chiefs, dyn, dt):
-        return fixed_step_rollout(m, dyn, x0, U, dt, forward, chiefs)
-
-    rollout = (_batch_last.batch_last(
-        single_rollout, lambda *a: fixed_step_rollout_last(m, *a, method=forward))
-        if batch_last else single_rollout)
+    rollout = (_batch_last.batch_last(single_rollout, chunk_rollout) if batch_last
+               else single_rollout)
 
     def evaluate(U):
         if forward == "adaptive":
