@@ -7,13 +7,7 @@ import pytest
 import reference
 
 import sff_jax as sj
-from sff_jax._dynamics.kepler import (
-    _cos_sin,
-    hill_rotation_from_rv,
-    kepler_solution,
-    keplerian_hill_rotation,
-    true_to_mean,
-)
+from sff_jax._dynamics.kepler import hill_rotation_from_rv, keplerian_hill_rotation, true_to_mean
 
 ECCENTRICITIES = [0.0, 1e-6, 0.15, 0.5, 0.9, 0.99]
 
@@ -36,34 +30,6 @@ def test_kepler_derivatives_match_finite_differences(e):
         fd_e = (sj.solve_kepler(m0, e + e_h) - sj.solve_kepler(m0, e - e_h)) / (2 * e_h)
         assert de_de == pytest.approx(float(fd_e), rel=1e-7)
     assert de_dm == pytest.approx(float(fd_m), rel=1e-7)
-
-
-def test_step_rotation_is_cosine_and_sine_to_round_off():
-    # The Newton steps' rotation (Taylor series of d/32, five doublings) over its whole range
-    # |d| <= 12.8, and relative to d for the small steps near convergence.
-    d = jnp.linspace(-12.8, 12.8, 100001)
-    c, s = _cos_sin(d)
-    np.testing.assert_allclose(c, np.cos(np.asarray(d)), rtol=0, atol=1e-14)
-    np.testing.assert_allclose(s, np.sin(np.asarray(d)), rtol=0, atol=1e-14)
-    small = jnp.linspace(-1e-3, 1e-3, 10001)
-    c, s = _cos_sin(small)
-    np.testing.assert_allclose(s, np.sin(np.asarray(small)), rtol=2e-15, atol=1e-300)
-    np.testing.assert_allclose(c, np.cos(np.asarray(small)), rtol=2e-16, atol=0)
-
-
-@pytest.mark.parametrize("e", ECCENTRICITIES)
-def test_kepler_solution_cosine_and_sine_and_their_derivatives(e):
-    m = jnp.linspace(-20.0, 20.0, 2001)
-    ecc, cos_e, sin_e = jax.vmap(kepler_solution, in_axes=(0, None))(m, e)
-    np.testing.assert_allclose(cos_e, np.cos(np.asarray(ecc)), rtol=0, atol=8e-15)
-    np.testing.assert_allclose(sin_e, np.sin(np.asarray(ecc)), rtol=0, atol=8e-15)
-    # d(cos E)/dM and d(sin E)/dM by the implicit-function rule, against central differences.
-    m0, h = 1.234, 1e-6
-    dc, ds = jax.jacfwd(lambda mm: kepler_solution(mm, e)[1:])(m0)
-    c_p, s_p = kepler_solution(m0 + h, e)[1:]
-    c_m, s_m = kepler_solution(m0 - h, e)[1:]
-    assert float(dc) == pytest.approx(float((c_p - c_m) / (2 * h)), rel=1e-6, abs=1e-9)
-    assert float(ds) == pytest.approx(float((s_p - s_m) / (2 * h)), rel=1e-6, abs=1e-9)
 
 
 def test_true_anomaly_round_trip_and_period():

@@ -12,13 +12,12 @@ _NEWTON_MAX_ITERATIONS = 50
 """Cap on the Newton steps for Kepler's equation. From Danby's starting guess the iteration
 converges for every e < 1, quadratically once close: 3–4 steps for e ≤ 0.3, 6–7 at e = 0.95,
 more only as e → 1 (checked in the tests)."""
-_NEWTON_UNROLLED = 4
-"""Newton steps taken before the convergence test (see `kepler_solution`)."""
 _NEWTON_LAST_STEP = 1e-10
 """Stop once a Newton step is below this (rad): the next step would be of order
 e·step²/(1 − e) ≲ 1e-18 rad, below float64 round-off of E."""
 
 
+@jax.custom_jvp
 def solve_kepler(mean_anomaly: ScalarLike, e: ScalarLike) -> Scalar:
     """Eccentric anomaly E solving Kepler's equation M = E − e sin E.
 
@@ -27,78 +26,36 @@ def solve_kepler(mean_anomaly: ScalarLike, e: ScalarLike) -> Scalar:
     **Returns:** E (rad), continuous in M (E − M is 2π-periodic). Derivatives come from the
     implicit function theorem, dE = (dM + sin E de)/(1 − e cos E), not from the iterations.
     """
-    return kepler_solution(mean_anomaly, e)[0]
-
-
-def _cos_sin(d):
-    """(cos d, sin d) for |d| ≤ 12.8 rad by arithmetic alone: Taylor series of x = d/32
-    (|x| ≤ 0.4, truncation below 1e-19 relative), then five angle doublings. The rotation of
-    a Newton step in `kepler_solution` (a vectorised sin or cos of float64 costs XLA:CPU
-    about as much as 30 multiply-adds)."""
-    x = d * (1.0 / 32.0)
-    y = x * x
-    sin_x = 1.0
-    for k in (14, 12, 10, 8, 6, 4, 2):
-        sin_x = 1.0 - y / (k * (k + 1)) * sin_x
-    sin_x = x * sin_x
-    cos_x = 1.0
-    for k in (15, 13, 11, 9, 7, 5, 3, 1):
-        cos_x = 1.0 - y / (k * (k + 1)) * cos_x
-    for _ in range(5):
-        sin_x, cos_x = 2.0 * sin_x * cos_x, 1.0 - 2.0 * sin_x * sin_x
-    return cos_x, sin_x
-
-
-@jax.custom_jvp
-def kepler_solution(mean_anomaly: ScalarLike, e: ScalarLike) -> tuple[Scalar, Scalar, Scalar]:
-    """(E, cos E, sin E) of Kepler's equation M = E − e sin E (see `solve_kepler`).
-
-    Newton's method from Danby's (1987) starting guess, with M reduced to [−π, π). Each step
-    rotates (cos E, sin E) by the step (`_cos_sin`) instead of evaluating the sine and cosine
-    of E anew, so the whole solve calls them four times (at the start and at the result)
-    rather than twice per step. The chief's anomaly at every stage time of a solve comes from
-    this function, and those values are most of a solve's fixed cost
-    (docs/performance.md#chief-cost). The returned cosine and sine are evaluated afresh at the
-    converged (reduced) E, as accurate as the platform's sin and cos. Derivatives come from
-    the implicit function theorem, not from the iterations.
-
-    **Arguments:** `mean_anomaly` M (rad, any real value), `e` in [0, 1). **Returns:** E (rad,
-    as `solve_kepler`), cos E, sin E.
-    """
     mean_anomaly = jnp.asarray(mean_anomaly)
     e = jnp.asarray(e)
+    # Reduce M to [−π, π) so the iteration starts near its root, then shift E back.
     turns = jnp.round(mean_anomaly / (2 * jnp.pi))
     m = mean_anomaly - 2 * jnp.pi * turns
-    start = m + 0.85 * e * jnp.sign(m)  # Danby; there sign(m) is the sign of sin m
+    ecc_anomaly = m + 0.85 * e * jnp.sign(jnp.sin(m))  # Danby (1987)
 
     def newton(state):
-        i, ea, cos_e, sin_e, _ = state
-        step = (ea - e * sin_e - m) / (1.0 - e * cos_e)
-        c, s = _cos_sin(step)  # (cos, sin) of E − step
-        return i + 1, ea - step, cos_e * c + sin_e * s, sin_e * c - cos_e * s, step
+        i, ea, _ = state
+        step = (ea - e * jnp.sin(ea) - m) / (1.0 - e * jnp.cos(ea))
+        return i + 1, ea - step, step
 
     def not_converged(state):
-        i, *_, step = state
+        i, _, step = state
         return (i < _NEWTON_MAX_ITERATIONS) & jnp.any(jnp.abs(step) > _NEWTON_LAST_STEP)
 
-    # The first steps run unrolled, with no convergence test between them (each test is a
-    # reduction over every entry; measured, the rotations gained nothing without this), then a
-    # loop for the rest, which under vmap runs until every entry has converged (no step at all
-    # for e ≲ 0.3): far cheaper than a fixed step count sized for e → 1.
-    state = (0, start, jnp.cos(start), jnp.sin(start), jnp.full_like(start, jnp.inf))
-    for _ in range(_NEWTON_UNROLLED):
-        state = newton(state)
-    _, ea, _, _, _ = jax.lax.while_loop(not_converged, newton, state)
-    return ea + 2 * jnp.pi * turns, jnp.cos(ea), jnp.sin(ea)
+    # Under vmap the loop runs until every entry has converged (a few steps for the presets'
+    # eccentricities): far cheaper than a fixed step count sized for e → 1.
+    _, ecc_anomaly, _ = jax.lax.while_loop(
+        not_converged, newton, (0, ecc_anomaly, jnp.full_like(ecc_anomaly, jnp.inf)))
+    return ecc_anomaly + 2 * jnp.pi * turns
 
 
-@kepler_solution.defjvp
-def _kepler_solution_jvp(primals, tangents):
+@solve_kepler.defjvp
+def _solve_kepler_jvp(primals, tangents):
     mean_anomaly, e = primals
     dm, de = tangents
-    ecc_anomaly, cos_e, sin_e = kepler_solution(mean_anomaly, e)
-    d_ecc = (dm + sin_e * de) / (1.0 - e * cos_e)
-    return (ecc_anomaly, cos_e, sin_e), (d_ecc, -sin_e * d_ecc, cos_e * d_ecc)
+    ecc_anomaly = solve_kepler(mean_anomaly, e)
+    d_ecc = (dm + jnp.sin(ecc_anomaly) * de) / (1.0 - e * jnp.cos(ecc_anomaly))
+    return ecc_anomaly, d_ecc
 
 
 def true_to_eccentric(nu: ScalarLike, e: ScalarLike) -> Scalar:
@@ -123,7 +80,8 @@ def true_anomaly_at(t: ScalarLike, a: ScalarLike, e: ScalarLike, nu0: ScalarLike
     **Returns:** `(cos ν, sin ν)`; trigonometric values, so there is no 2π branch to track.
     """
     n = jnp.sqrt(mu / a**3)
-    _, cos_e, sin_e = kepler_solution(true_to_mean(nu0, e) + n * t, e)
+    ecc_anomaly = solve_kepler(true_to_mean(nu0, e) + n * t, e)
+    cos_e, sin_e = jnp.cos(ecc_anomaly), jnp.sin(ecc_anomaly)
     denom = 1.0 - e * cos_e
     return (cos_e - e) / denom, jnp.sqrt(1.0 - e**2) * sin_e / denom
 
