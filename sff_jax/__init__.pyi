@@ -32,6 +32,7 @@ from sff_jax._control.sdc import sdc_matrix as sdc_matrix
 from sff_jax._control.sdre import sdre_tracker as sdre_tracker
 from sff_jax._dynamics.discrete import DiscreteMap as DiscreteMap
 from sff_jax._dynamics.gravity import j2_acceleration as j2_acceleration
+from sff_jax._dynamics.gravity import relative_j2_acceleration as relative_j2_acceleration
 from sff_jax._dynamics.gravity import two_body_acceleration as two_body_acceleration
 from sff_jax._dynamics.kepler import elements_to_rv as elements_to_rv
 from sff_jax._dynamics.kepler import rv_to_elements as rv_to_elements
@@ -102,8 +103,8 @@ __all__ = [
     "params_with", "initial_state", "target_state", "relative_orbit_state",
     # orbits, gravity, constants
     "elements_to_rv", "rv_to_elements", "solve_kepler", "true_anomaly_at",
-    "two_body_acceleration", "j2_acceleration", "MU_EARTH_KM3_S2", "MU_THESIS_KM3_S2",
-    "R_EARTH_KM", "J2_EARTH",
+    "two_body_acceleration", "j2_acceleration", "relative_j2_acceleration", "MU_EARTH_KM3_S2",
+    "MU_THESIS_KM3_S2", "R_EARTH_KM", "J2_EARTH",
     # control building blocks
     "solve_care", "hcw_matrix", "lqr_tracker", "tracking_target", "sdre_tracker", "sdc_matrix",
     "HILL_B", "SDC_FORMS",

@@ -130,14 +130,15 @@ def test_sdc_j2_form_reproduces_the_j2_model(name, scale_km):
     AX = jax.vmap(lambda t, X: sdc_method1_j2(t, X, params) @ X)(ts, states)
     for a, b in zip(np.asarray(AX), np.asarray(f), strict=True):
         np.testing.assert_allclose(a, b, rtol=1e-12, atol=1e-15 * np.abs(b).max())
-    # the J2 block alone against the differential J2 acceleration it factorises. The reference
-    # is a difference of two J2 accelerations of size |a_J2(r_c)|, so it carries ~1e-16 of
-    # that in rounding whatever the separation: compared absolutely on that scale, and
-    # relatively to 1e-13 (the quadrature's error, ~1e-15 at 1000 km)
-    Grho = jax.vmap(lambda t, X: j2_sdc_block(t, X, params) @ X[0::2])(ts, states)
-    ref = jax.vmap(lambda t, X: differential_j2_acceleration(t, X, params))(ts, states)
-    a_j2 = 1.5 * float(params.j2 * params.mu * params.r_e**2) / float(params.a) ** 4
-    np.testing.assert_allclose(Grho, ref, rtol=1e-13, atol=2e-15 * a_j2)
+    # the J2 block alone against the differential J2 acceleration it factorises, which keeps
+    # full precision at any separation (formed without cancellation): to 2e-14 of each
+    # state's largest component (measured 1.4e-15 up to 100 km, 8.6e-15 at 1000 km, where
+    # the block's quadrature dominates)
+    Grho = np.asarray(jax.vmap(lambda t, X: j2_sdc_block(t, X, params) @ X[0::2])(ts, states))
+    ref = np.asarray(jax.vmap(lambda t, X: differential_j2_acceleration(t, X, params))(ts,
+                                                                                      states))
+    scale = np.max(np.abs(ref), axis=1, keepdims=True)
+    assert np.max(np.abs(Grho - ref) / scale) <= 2e-14
 
 
 def test_sdc_j2_form_without_j2_is_method1():

@@ -1,5 +1,7 @@
 """The four models (docs/models.md) against independent truth (NumPy/SciPy, `reference.py`)."""
 
+from decimal import Decimal, localcontext
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -138,6 +140,65 @@ def _keplerian_chief_with_differential_j2(scenario, ts):
         r_c, v_c = reference.kepler_propagate(r_c0, v_c0, t, mu)
         out.append(reference.eci_to_hill(r_c + y[:3], v_c + y[3:], r_c, v_c))
     return np.array(out)
+
+
+def _j2_difference_decimal(r_chief, delta):
+    """J2(r_c + δ) − J2(r_c) (km/s²) from the float64 inputs taken exactly, in 60-digit
+    `decimal` arithmetic: the plain difference, whose cancellation costs nothing at this
+    precision."""
+    with localcontext() as ctx:
+        ctx.prec = 60
+        scale = Decimal(-1.5) * Decimal(sj.J2_EARTH) * Decimal(MU) * Decimal(sj.R_EARTH_KM) ** 2
+
+        def j2(r):
+            r2 = r[0] * r[0] + r[1] * r[1] + r[2] * r[2]
+            s2 = r[2] * r[2] / r2
+            k = scale / (r2 * r2 * r2.sqrt())
+            return [k * r[0] * (1 - 5 * s2), k * r[1] * (1 - 5 * s2), k * r[2] * (3 - 5 * s2)]
+
+        rc = [Decimal(float(x)) for x in r_chief]
+        rd = [a + Decimal(float(b)) for a, b in zip(rc, delta, strict=True)]
+        return np.array([float(a - b) for a, b in zip(j2(rd), j2(rc), strict=True)])
+
+
+@pytest.mark.parametrize("separation_km", [1e-6, 1e-3, 1.0, 100.0, 3000.0])
+def test_relative_j2_acceleration_keeps_full_precision(separation_km):
+    """The J2 difference of models 3 and 4 against 60-digit truth, at separations from a
+    millimetre's thousandth to 3000 km and chief radii from 6600 to 42000 km: within 4e-15 of
+    its largest component (the plain difference in float64 is ~3e-11 off at 1 km). Its
+    derivatives, forward and reverse, are those of the plain difference, and in J2 exact."""
+    rng = np.random.default_rng(int(separation_km * 1e6))
+    worst = 0.0
+    for _ in range(40):
+        r_chief = rng.normal(size=3)
+        r_chief *= rng.uniform(6600.0, 42000.0) / np.linalg.norm(r_chief)
+        delta = rng.normal(size=3)
+        delta *= separation_km / np.linalg.norm(delta)
+        truth = _j2_difference_decimal(r_chief, delta)
+        got = np.asarray(sj.relative_j2_acceleration(jnp.array(r_chief), jnp.array(delta), MU,
+                                                     sj.J2_EARTH, sj.R_EARTH_KM))
+        worst = max(worst, float(np.max(np.abs(got - truth)) / np.max(np.abs(truth))))
+    assert worst <= 4e-15
+    args = (jnp.array(r_chief), jnp.array(delta), MU, sj.J2_EARTH, sj.R_EARTH_KM)
+
+    def plain(r_c, d, mu, j2, r_e):
+        return sj.j2_acceleration(r_c + d, mu, j2, r_e) - sj.j2_acceleration(r_c, mu, j2, r_e)
+
+    expected = jax.jacfwd(plain, argnums=(0, 1, 2, 3, 4))(*args)
+    # the scale of each derivative's terms: the J2 acceleration's own, at the chief (its
+    # derivatives in r_c and in the constants are differences of two such terms)
+    at_chief = jax.jacfwd(sj.j2_acceleration, argnums=(0, 1, 2, 3))(args[0], *args[2:])
+    at_chief = (at_chief[0], *at_chief)  # r_c and δ: both the gradient in position
+    for jacobian in (jax.jacfwd, jax.jacrev):
+        got = jacobian(sj.relative_j2_acceleration, argnums=(0, 1, 2, 3, 4))(*args)
+        for g, e, scale in zip(got, expected, at_chief, strict=True):
+            np.testing.assert_allclose(g, e, rtol=0, atol=1e-14 * np.max(np.abs(scale)))
+    np.testing.assert_allclose(jax.jacfwd(sj.relative_j2_acceleration, argnums=1)(*args),
+                               expected[1], rtol=0, atol=1e-15 * np.max(np.abs(expected[1])))
+    # linear in J2, so its derivative in J2 is the difference over J2: against the truth
+    d_j2 = jax.jacfwd(sj.relative_j2_acceleration, argnums=3)(*args)
+    np.testing.assert_allclose(d_j2, truth / sj.J2_EARTH, rtol=0,
+                               atol=4e-15 * np.max(np.abs(truth)) / sj.J2_EARTH)
 
 
 @pytest.mark.parametrize("name", ["thesis-mpsp-j2", "thesis-gmpsp-j2"])

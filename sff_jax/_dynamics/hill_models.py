@@ -8,7 +8,7 @@ All share the signature `f(t, X, U, params) -> Ẋ` with X the Hill state [x, �
 import jax.numpy as jnp
 
 from sff_jax._common.custom_types import Control, HillState, Matrix3, Scalar, ScalarLike, Vector3
-from sff_jax._dynamics.gravity import j2_acceleration
+from sff_jax._dynamics.gravity import relative_j2_acceleration
 from sff_jax._dynamics.kepler import elements_to_rv, keplerian_hill_rotation, true_anomaly_at
 from sff_jax._scenario.params import DynamicsParams
 
@@ -116,7 +116,8 @@ def differential_j2_acceleration(t: ScalarLike, X: HillState,
     """J2 acceleration of the deputy minus that of the chief, in the Keplerian Hill frame, km/s².
 
     Both are evaluated exactly in ECI (the chief at its Keplerian position, the deputy at
-    r_c + Cᵀρ) and rotated by C (ECI → Hill). This replaces the thesis' Σ-matrix series
+    r_c + Cᵀρ) and rotated by C (ECI → Hill); their difference is formed without cancellation
+    (`sff_jax.relative_j2_acceleration`). This replaces the thesis' Σ-matrix series
     (chapter 3.4, eq. J2_MODEL2).
     """
     return _differential_j2(keplerian_chief(t, params), X, params)
@@ -125,9 +126,7 @@ def differential_j2_acceleration(t: ScalarLike, X: HillState,
 def _differential_j2(chief, X: HillState, params: DynamicsParams) -> Vector3:
     r_chief, rot = keplerian_chief_frame(chief, params)
     rho_eci = rot.T @ jnp.stack([X[0], X[2], X[4]])
-    acc_c = j2_acceleration(r_chief, params.mu, params.j2, params.r_e)
-    acc_d = j2_acceleration(r_chief + rho_eci, params.mu, params.j2, params.r_e)
-    return rot @ (acc_d - acc_c)
+    return rot @ relative_j2_acceleration(r_chief, rho_eci, params.mu, params.j2, params.r_e)
 
 
 def j2(t: ScalarLike, X: HillState, U: Control, params: DynamicsParams) -> HillState:

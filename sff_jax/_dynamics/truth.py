@@ -22,6 +22,7 @@ from sff_jax._common.custom_types import (
 from sff_jax._dynamics.gravity import (
     gravity_acceleration,
     j2_acceleration,
+    relative_j2_acceleration,
     relative_two_body_acceleration,
 )
 from sff_jax._dynamics.kepler import elements_to_rv, hill_rotation_from_rv
@@ -54,8 +55,7 @@ def truth(t: ScalarLike, state: TruthState, U: Control, params: DynamicsParams) 
     mu, j2c, r_e = params.mu, params.j2, params.r_e
     acc_c = gravity_acceleration(r_c, mu, j2c, r_e)
     acc_rel = (relative_two_body_acceleration(r_c, dr, mu)
-               + j2_acceleration(r_c + dr, mu, j2c, r_e) - j2_acceleration(r_c, mu, j2c, r_e)
-               + rot.T @ U)
+               + relative_j2_acceleration(r_c, dr, mu, j2c, r_e) + rot.T @ U)
     return jnp.concatenate([v_c, acc_c, dv, acc_rel])
 
 
