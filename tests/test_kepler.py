@@ -49,6 +49,16 @@ def test_kepler_derivatives_match_finite_differences(e, m0):
     assert de_dm == pytest.approx(float(fd_m), rel=1e-7)
 
 
+def test_integer_eccentricity_is_differentiable():
+    """e = 0 given as an integer: values and derivatives as for 0.0 (the circular orbit's
+    E = M, ν = n t)."""
+    assert float(jax.grad(sj.solve_kepler)(1.0, 0)) == 1.0
+    assert float(jax.jacfwd(sj.solve_kepler)(1.0, 0)) == 1.0
+    n = np.sqrt(398600.0 / 7000.0**3)
+    d_sin_nu = jax.grad(lambda t: sj.true_anomaly_at(t, 7000.0, 0, 0.0, 398600.0)[1])(10.0)
+    assert float(d_sin_nu) == pytest.approx(n * np.cos(n * 10.0), rel=1e-14)
+
+
 def test_true_anomaly_round_trip_and_period():
     a, e, mu, nu0 = 12000.0, 0.3, 398600.4418, 0.7
     period = 2 * np.pi * np.sqrt(a**3 / mu)

@@ -32,7 +32,13 @@ def solve_kepler(mean_anomaly: ScalarLike, e: ScalarLike) -> Scalar:
     implicit function theorem, dE = (dM + sin E de)/(1 − e cos E), not from the iterations.
     """
     m, turns = _reduce_mean_anomaly(mean_anomaly)
-    return _reduced_eccentric_anomaly(m, jnp.asarray(e)) + 2 * jnp.pi * turns
+    return _reduced_eccentric_anomaly(m, _as_float(e)) + 2 * jnp.pi * turns
+
+
+def _as_float(x):
+    """`x` as a float array: an integer eccentricity such as 0 would otherwise reach the custom
+    JVP with a float0 tangent, which no arithmetic accepts."""
+    return jnp.asarray(x, dtype=jnp.result_type(float))
 
 
 def _reduce_mean_anomaly(mean_anomaly):
@@ -100,9 +106,10 @@ def true_anomaly_at(t: ScalarLike, a: ScalarLike, e: ScalarLike, nu0: ScalarLike
 
     **Returns:** `(cos ν, sin ν)`; trigonometric values, so there is no 2π branch to track.
     """
+    e = _as_float(e)
     n = jnp.sqrt(mu / a**3)
     m, _ = _reduce_mean_anomaly(true_to_mean(nu0, e) + n * t)
-    sin_e, cos_e = sincos(_reduced_eccentric_anomaly(m, jnp.asarray(e)))
+    sin_e, cos_e = sincos(_reduced_eccentric_anomaly(m, e))
     denom = 1.0 - e * cos_e
     return (cos_e - e) / denom, jnp.sqrt(1.0 - e**2) * sin_e / denom
 
