@@ -53,8 +53,10 @@ def test_implicit_gradients_match_finite_differences(group):
     # optimisation level (they run ~4x faster, for a compile ~1.2x longer: conftest)
     values = shipped_jit(jax.vmap(f, in_axes=(0, None)))
     # The J2 model's converged effort carries rounding noise of 0.9-2.7e-13 relative (measured
-    # under +-1e-4 deg of RAAN, on which it does not depend; not from the differential J2
-    # acceleration, whose cancellation-free form left it unchanged), ~20x the ~1e-14 that
+    # under +-1e-4 deg of RAAN, on which it does not depend): the round-off floor of its
+    # terminal constraint, where the last two iterations both leave |dY| ~ 7e-14 km and their
+    # efforts differ by 9e-14 (not the differential J2 acceleration: its cancellation-free
+    # form left the noise as it was), ~20x the ~1e-14 that
     # check_gradient's default step is balanced for. Its central differences take the step
     # that balances this noise against their O(h^2) error, 20^(1/3) = 2.7x the default; the
     # tolerance is the same. (At the default step RAAN and the argument of perigee, whose
