@@ -56,8 +56,8 @@ def test_implicit_gradients_match_finite_differences(group):
     # under +-1e-4 deg of RAAN, on which it does not depend): the round-off floor of its
     # terminal constraint, where the last two iterations both leave |dY| ~ 7e-14 km and their
     # efforts differ by 9e-14 (not the differential J2 acceleration: its cancellation-free
-    # form left the noise as it was), ~20x the ~1e-14 that
-    # check_gradient's default step is balanced for. Its central differences take the step
+    # form left the noise as it was); ~20x the ~1e-14 that check_gradient's default step is
+    # balanced for. Its central differences take the step
     # that balances this noise against their O(h^2) error, 20^(1/3) = 2.7x the default; the
     # tolerance is the same. (At the default step RAAN and the argument of perigee, whose
     # derivatives are below the check's floor, passed or failed by the rounding of the day.)
