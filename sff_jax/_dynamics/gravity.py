@@ -38,9 +38,11 @@ def gravity_acceleration(r: Vector3, mu: ScalarLike, j2: ScalarLike, r_e: Scalar
 
 def cube_ratio_minus_one(q):
     """(1 + q)^{3/2} − 1 without cancellation for small q (q = |r_d|²/|r_c|² − 1):
-    ((1+q)³ − 1)/((1+q)^{3/2} + 1) with (1+q)³ − 1 = q(3 + 3q + q²)."""
+    ((1+q)³ − 1)/((1+q)^{3/2} + 1) with (1+q)³ − 1 = q(3 + 3q + q²). The division is a
+    reciprocal, so forward-mode tangents multiply by it (see `relative_two_body_acceleration`);
+    its (1 + q)^{3/2} is the callers' own, merged by XLA."""
     s = 1.0 + q
-    return q * (3.0 + 3.0 * q + q * q) / (s * jnp.sqrt(s) + 1.0)
+    return q * (3.0 + 3.0 * q + q * q) * (1.0 / (s * jnp.sqrt(s) + 1.0))
 
 
 def relative_two_body_acceleration(r_chief: Vector3, delta: Vector3, mu: ScalarLike) -> Vector3:
@@ -64,8 +66,7 @@ def relative_two_body_acceleration(r_chief: Vector3, delta: Vector3, mu: ScalarL
     s = 1.0 + q
     s32 = s * jnp.sqrt(s)  # x·√x: exact to rounding and far cheaper than x**1.5
     inv_rd3 = inv_rc3 * (1.0 / s32)
-    cube_minus_one = q * (3.0 + 3.0 * q + q * q) * (1.0 / (s32 + 1.0))  # s^{3/2} − 1
-    return -mu * inv_rd3 * (delta - r_chief * cube_minus_one)
+    return -mu * inv_rd3 * (delta - r_chief * cube_ratio_minus_one(q))
 
 
 def relative_j2_acceleration(r_chief: Vector3, delta: Vector3, mu: ScalarLike, j2: ScalarLike,
@@ -80,7 +81,7 @@ def relative_j2_acceleration(r_chief: Vector3, delta: Vector3, mu: ScalarLike, j
     a_d − a_c = c·k_d [δ ⊙ (1 − 5σ_d, 1 − 5σ_d, 3 − 5σ_d) − 5(σ_d − σ_c) r_c − (s^{5/2} − 1) g_c]
     with s = |r_d|²/|r_c|² = 1 + q and, free of differences of large numbers,
     q = (2 r_c·δ + δ·δ)/|r_c|², σ_d − σ_c = (2z_cδ_z + δ_z² − z_c² q)/|r_d|² and
-    s^{5/2} − 1 = q(5 + 10q + 10q² + 5q³ + q⁴)/(s^{5/2} + 1). Every term is of the size of the
+    s^{5/2} − 1 = s(s^{3/2} − 1) + q (`cube_ratio_minus_one`). Every term is of the size of the
     difference, so its rounding error is relative to the difference: within 2e-15 of its largest
     component from |δ| = 1e-9 km to 3000 km (measured against 60-digit arithmetic; it grows
     as (|r_c|/|r_d|)² for a deputy far nearer the Earth than the chief, which no formation is).
@@ -120,7 +121,7 @@ def _relative_j2_per_unit(r_chief, delta):
     sigma_c = z_c * z_c * inv_rc2
     d_sigma = (dz * (2.0 * z_c + dz) - z_c * z_c * q) * inv_rd2
     sigma_d = sigma_c + d_sigma
-    s52_minus_one = q * (5.0 + q * (10.0 + q * (10.0 + q * (5.0 + q)))) * (1.0 / (s52 + 1.0))
+    s52_minus_one = s * cube_ratio_minus_one(q) + q  # both terms of q's sign
     f_c = (1.0 - 5.0 * sigma_c, 1.0 - 5.0 * sigma_c, 3.0 - 5.0 * sigma_c)
     f_d = (1.0 - 5.0 * sigma_d, 1.0 - 5.0 * sigma_d, 3.0 - 5.0 * sigma_d)
     return k_d * jnp.stack([delta[i] * f_d[i] - r_chief[i] * (5.0 * d_sigma
@@ -135,9 +136,8 @@ def _relative_j2_per_unit_jvp(primals, tangents):
     value = _relative_j2_per_unit(r_chief, delta)
     if isinstance(t_chief, SymbolicZero):
         return value, jax.jvp(lambda d: _j2_per_unit(r_chief + d), (delta,), (t_delta,))[1]
-    if isinstance(t_delta, SymbolicZero):
-        t_delta = jnp.zeros_like(delta)
-    deputy = jax.jvp(_j2_per_unit, (r_chief + delta,), (t_chief + t_delta,))[1]
+    t_deputy = t_chief if isinstance(t_delta, SymbolicZero) else t_chief + t_delta
+    deputy = jax.jvp(_j2_per_unit, (r_chief + delta,), (t_deputy,))[1]
     return value, deputy - jax.jvp(_j2_per_unit, (r_chief,), (t_chief,))[1]
 
 

@@ -8,7 +8,7 @@ All share the signature `f(t, X, U, params) -> แบ` with X the Hill state [x, แบ
 import jax.numpy as jnp
 
 from sff_jax._common.custom_types import Control, HillState, Matrix3, Scalar, ScalarLike, Vector3
-from sff_jax._dynamics.gravity import relative_j2_acceleration
+from sff_jax._dynamics.gravity import cube_ratio_minus_one, relative_j2_acceleration
 from sff_jax._dynamics.kepler import elements_to_rv, keplerian_hill_rotation, true_anomaly_at
 from sff_jax._scenario.params import DynamicsParams
 
@@ -61,7 +61,7 @@ def kepler_acceleration_components(chief, X, params: DynamicsParams):
     s = 1.0 + q
     s32 = s * jnp.sqrt(s)
     inv_rd3 = inv_rc2 * inv_rc * (1.0 / s32)
-    s32_minus_one = q * (3.0 + 3.0 * q + q * q) * (1.0 / (s32 + 1.0))
+    s32_minus_one = cube_ratio_minus_one(q)
     k = -params.mu * inv_rd3
     nu_dot2 = nu_dot * nu_dot
     return (2 * nu_dot * yd + nu_ddot * y + nu_dot2 * x + k * (x - r_c * s32_minus_one),
