@@ -105,7 +105,7 @@ def main():
     print(f"MPSP-{args.scheme}, N = {args.N}, chunk {args.chunk}", flush=True)
     base = sj.get_scenario("thesis-mpsp-ecc").replace(tf_s=float(args.N))
     for name, wait in (("check_table", False), ("table_params", False),
-                       ("solution_columns", True), ("_write_parquet", False)):
+                       ("solution_columns", True), ("write_parquet", False)):
         setattr(sweep, name, _timed(name, getattr(sweep, name), wait))
     root = tempfile.mkdtemp(prefix="sff_jax_sweep_scale_")
     sj.enable_compilation_cache(os.path.join(root, "xla"))  # the sweep finds the program

@@ -47,6 +47,14 @@ _ORBIT = {
           _NUMBER, {}),
     "n": ("number", "cross-track amplitude in quadrature with x (see m)", _NUMBER, {}),
 }
+def _error_keys() -> dict:
+    """`[errors]`: each key and its meaning without the unit (the table has a unit column)."""
+    from sff_jax._scenario.scenario import ERROR_KEYS
+
+    return {k: v.rsplit(", ", 1)[0] if k.endswith(("_km", "_km_s", "_deg", "_km_s2")) else v
+            for k, v in ERROR_KEYS.items()}
+
+
 KEY_TEXT = {
     "name": ("string", "the scenario's name (default: the file name without .toml)",
              "a string", {}),
@@ -83,6 +91,9 @@ KEY_TEXT = {
                            {"exclusiveMinimum": 0}),
     "limits.norm": ("string", "`\"box\"`: |u_i| ≤ u_max on each Hill axis; `\"ball\"`: "
                     "|u| ≤ u_max", "one of the two", {}),
+    **{f"errors.{key}": ("number", f"{what} ([guidance](guidance.md#error-models))", "≥ 0",
+                         {"minimum": 0})
+       for key, what in _error_keys().items()},
 }
 _UNITS = {"km": "km", "deg": "deg", "km3/s2": "km³/s²", "km/s2": "km/s²", "s": "s", "": ""}
 
@@ -104,6 +115,7 @@ def _sections():
         ("weights", keys((), t._WEIGHTS_OPTIONAL)),
         ("plant", keys((), t._PLANT_OPTIONAL)),
         ("limits", keys(t._LIMITS_KEYS, t._LIMITS_OPTIONAL)),
+        ("errors", keys((), tuple(t.ERROR_KEYS))),
     ]
 
 
@@ -132,6 +144,8 @@ def _default(path: str):
         return fields[field].default
     if path == "limits.norm":
         return {f.name: f for f in dataclasses.fields(Limits)}["norm"].default
+    if path.startswith("errors."):
+        return 0.0
     return None
 
 
@@ -140,8 +154,8 @@ def _unit(path: str) -> str:
 
     if path in AXES:
         return _UNITS[AXES[path].unit]
-    for suffix, unit in (("_km3_s2", "km³/s²"), ("_km_s2", "km/s²"), ("_km", "km"),
-                         ("_deg", "deg"), ("_s", "s")):
+    for suffix, unit in (("_km3_s2", "km³/s²"), ("_km_s2", "km/s²"), ("_km_s", "km/s"),
+                         ("_km", "km"), ("_deg", "deg"), ("_s", "s")):
         if path.endswith(suffix):
             return unit
     return ""
@@ -190,6 +204,8 @@ def key_table() -> str:
         title = f"`[{section}]`" if section else "Top level"
         if section in ("model", "weights", "plant"):
             title += " (optional section)"
+        elif section == "errors":
+            title += " (optional section: the errors a guided flight is flown under)"
         elif section == "limits":
             title += " (optional section; `u_max_km_s2` required in it)"
         out += [f"### {title}", "", "| key | meaning | unit | required / default | rule | "
@@ -239,14 +255,15 @@ def scenario_schema() -> dict:
         "type": "object", "additionalProperties": False, "required": ["initial", "final"],
         "properties": {"initial": section("deputy.initial"), "final": section("deputy.final")}}
     properties = {**top}
-    for name in ("chief", "deputy", "transfer", "model", "weights", "plant", "limits"):
+    for name in ("chief", "deputy", "transfer", "model", "weights", "plant", "limits", "errors"):
         properties[name] = sections[name]
     return {
         "$schema": "https://json-schema.org/draft/2020-12/schema",
         "title": "sff_jax scenario file",
         "description": "A transfer for sff-jax (--scenario-file): chief elements at t = 0, "
                        "the deputy's initial and final relative orbits, t_f and Δt, optional "
-                       "model, weights, real plant and control limits. Checked beyond this "
+                       "model, weights, real plant, control limits and the errors of a "
+                       "guided flight. Checked beyond this "
                        "schema: t_f/Δt a whole number ≥ 1, the chief's perigee above R_E "
                        "(unless chief.allow_subsurface_perigee), every number finite.",
         "type": "object",

@@ -52,12 +52,21 @@ from sff_jax._dynamics.simulate import simulate_controller as simulate_controlle
 from sff_jax._dynamics.simulate import simulate_feedback as simulate_feedback
 from sff_jax._dynamics.truth import truth_initial_state as truth_initial_state
 from sff_jax._dynamics.truth import truth_to_hill as truth_to_hill
+from sff_jax._guidance.draws import run_key as run_key
+from sff_jax._guidance.flight import Flight as Flight
+from sff_jax._guidance.flight import Guidance as Guidance
+from sff_jax._guidance.flight import fly as fly
+from sff_jax._guidance.floor import navigation_floor as navigation_floor
+from sff_jax._guidance.monte_carlo import guide_summary as guide_summary
+from sff_jax._guidance.monte_carlo import read_guide as read_guide
+from sff_jax._guidance.monte_carlo import run_guide as run_guide
 from sff_jax._runtime.compile_cache import enable_compilation_cache as enable_compilation_cache
 from sff_jax._runtime.environment import environment as environment
 from sff_jax._scenario.keys import SCENARIO_KEYS as SCENARIO_KEYS
 from sff_jax._scenario.keys import params_with as params_with
 from sff_jax._scenario.params import ControlLimits as ControlLimits
 from sff_jax._scenario.params import DynamicsParams as DynamicsParams
+from sff_jax._scenario.params import ErrorParams as ErrorParams
 from sff_jax._scenario.params import RelativeOrbitParams as RelativeOrbitParams
 from sff_jax._scenario.params import ScenarioParams as ScenarioParams
 from sff_jax._scenario.presets import PRESETS as PRESETS
@@ -65,7 +74,9 @@ from sff_jax._scenario.presets import get_scenario as get_scenario
 from sff_jax._scenario.relative_orbit import initial_state as initial_state
 from sff_jax._scenario.relative_orbit import relative_orbit_state as relative_orbit_state
 from sff_jax._scenario.relative_orbit import target_state as target_state
+from sff_jax._scenario.scenario import ERROR_KEYS as ERROR_KEYS
 from sff_jax._scenario.scenario import ChiefElements as ChiefElements
+from sff_jax._scenario.scenario import Errors as Errors
 from sff_jax._scenario.scenario import Limits as Limits
 from sff_jax._scenario.scenario import PlantOverride as PlantOverride
 from sff_jax._scenario.scenario import RelativeOrbit as RelativeOrbit
@@ -109,6 +120,9 @@ __all__ = [
     "solve_care", "hcw_matrix", "lqr_tracker", "tracking_target", "sdre_tracker", "sdc_matrix",
     "HILL_B", "SDC_FORMS",
     "LQRNNSettings", "default_lqr_nn_settings", "simulate_lqr_nn", "lyapunov_check",
+    # guidance under errors
+    "fly", "Guidance", "Flight", "Errors", "ErrorParams", "ERROR_KEYS", "run_key",
+    "run_guide", "read_guide", "guide_summary", "navigation_floor",
     # gradients
     "check_gradient", "GradientCheck", "solve_gradient",
     # sweeps and runtime

@@ -464,10 +464,12 @@ def column_unit(column: str) -> str | None:
     return RESULT_UNITS.get(column)
 
 
-def _write_parquet(path: str, columns: dict[str, np.ndarray], identity: str) -> None:
+def write_parquet(path: str, columns: dict[str, np.ndarray], identity: str,
+                   unit_of=None) -> None:
     """Write a chunk (to a hidden temporary name, then renamed), with each column's unit as
-    field metadata and the sweep's identity digest and the sff_jax version as schema
-    metadata."""
+    field metadata (`unit_of(column)`, default `column_unit`) and the sweep's identity digest
+    and the sff_jax version as schema metadata."""
+    unit_of = column_unit if unit_of is None else unit_of
     import pyarrow as pa
     import pyarrow.parquet as pq
 
@@ -475,7 +477,7 @@ def _write_parquet(path: str, columns: dict[str, np.ndarray], identity: str) -> 
 
     tmp = partial_path(path)
     table = pa.table(columns)
-    fields = [field.with_metadata({"unit": unit}) if (unit := column_unit(field.name))
+    fields = [field.with_metadata({"unit": unit}) if (unit := unit_of(field.name))
               is not None else field for field in table.schema]
     table = table.cast(pa.schema(fields, metadata={IDENTITY_KEY: identity,
                                                    VERSION_KEY: __version__}))
@@ -613,7 +615,7 @@ def run_sweep(base: Scenario, table: dict[str, np.ndarray], out_dir: str, *, met
             n = rows_j.stop - rows_j.start  # the padded rows are dropped
             columns = ({k: v[rows_j] for k, v in table.items()}
                        | {k: v[:n] for k, v in solution_columns(results).items()})
-            _write_parquet(chunk_path(out_dir, j), columns, tag)
+            write_parquet(chunk_path(out_dir, j), columns, tag)
             written += 1
             done += n
             bar.update(n)

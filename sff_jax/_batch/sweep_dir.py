@@ -235,7 +235,7 @@ def check_chunk(path: str, expected: dict[str, np.ndarray], result_columns,
     tag = (table.schema.metadata or {}).get(IDENTITY_KEY.encode(), b"").decode(errors="replace")
     if tag != identity:
         return "written by another sweep (its identity tag differs)"
-    n = expected["scenario"].size
+    n = next(iter(expected.values())).size
     if table.num_rows != n:
         return f"{table.num_rows} rows, expected {n}"
     missing = [c for c in (*expected, *result_columns) if c not in table.column_names]

@@ -789,6 +789,13 @@ def _grad_arguments(p: argparse.ArgumentParser) -> None:
     p.set_defaults(func=_cmd_grad)
 
 
+def _guide_arguments(p: argparse.ArgumentParser) -> None:
+    """`sff-jax guide` (`sff_jax._cli.guide`)."""
+    from sff_jax._cli.guide import guide_arguments
+
+    guide_arguments(p)
+
+
 COMMANDS = {
     "scenarios": ("list the scenario presets, or print one", _scenarios_arguments),
     "simulate": ("free drift of a scenario's initial state to t_f", _simulate_arguments),
@@ -797,6 +804,7 @@ COMMANDS = {
     "sweep": ("solve a grid or Monte-Carlo batch of scenarios", _sweep_arguments),
     "bench": ("time the methods at equal accuracy", _bench_arguments),
     "grad": ("gradient of a solve output w.r.t. scenario keys", _grad_arguments),
+    "guide": ("Monte Carlo of closed-loop guidance under errors", _guide_arguments),
 }
 """{command: (its one-line help, the function adding its description and arguments)}."""
 

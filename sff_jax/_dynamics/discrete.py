@@ -100,18 +100,13 @@ class DiscreteMap(eqx.Module):
         return jac(chiefs, states[:-1], controls, params, dt)
 
     def rollout(self, x0: Array, controls: Float[Array, "N 3"], params: DynamicsParams,
-                dt: ScalarLike, chiefs=None) -> Float[Array, "N+1 n"]:
-        """States X_0…X_N of the model under `controls` (one `lax.scan`)."""
+                dt: ScalarLike, chiefs=None, reset=None) -> Float[Array, "N+1 n"]:
+        """States X_0…X_N of the model under `controls` (one `lax.scan`). `reset = (k, x_k)`:
+        the state is set to x_k at step k (`reset_rollout`)."""
         if chiefs is None:
             chiefs = self.chiefs(controls.shape[0], params, dt)
-
-        def step(x, cu):
-            chief, u = cu
-            x_next = self.step(chief, x, u, params, dt)
-            return x_next, x_next
-
-        _, xs = jax.lax.scan(step, x0, (chiefs, controls))
-        return jnp.concatenate([x0[None], xs])
+        return reset_rollout(lambda chief, x, u: self.step(chief, x, u, params, dt), x0,
+                             chiefs, controls, reset)
 
     def terminal(self, x0: Array, controls: Float[Array, "N 3"], params: DynamicsParams,
                  dt: ScalarLike, chiefs=None) -> Array:
@@ -124,3 +119,35 @@ class DiscreteMap(eqx.Module):
             return self.step(chief, x, u, params, dt), None
 
         return jax.lax.scan(step, x0, (chiefs, controls))[0]
+
+
+def reset_rollout(step, x0: Array, chiefs, controls: Array, reset=None) -> Array:
+    """X_0…X_N (N+1, n, ...) of X_{k+1} = step(chief_k, X_k, U_k) from `x0`, one `lax.scan`
+    over (chiefs, controls).
+
+    `reset = (k, x_k)`: the state is replaced by x_k at step k, so X_k = x_k and the steps
+    before k have no effect on X_k…X_N. This is a re-plan from an estimated state at t_k on
+    the full-horizon grid (the guidance loop, docs/guidance.md): the shapes stay those of the
+    whole transfer whatever k is. Any layout: one scenario (`k` a scalar, `x_k` (n,)) or batch
+    last (`k` (G,), `x_k` (n, G)); k = 0 starts from x_k instead of `x0`.
+    """
+    if reset is None:
+        def plain(x, cu):
+            chief, u = cu
+            x_next = step(chief, x, u)
+            return x_next, x_next
+
+        _, xs = jax.lax.scan(plain, x0, (chiefs, controls))
+        return jnp.concatenate([x0[None], xs])
+    k_reset, x_reset = reset
+
+    def stepped(x, cuk):
+        chief, u, k = cuk
+        x_next = step(chief, jnp.where(k == k_reset, x_reset, x), u)
+        return x_next, x_next
+
+    ks = jnp.arange(controls.shape[0])
+    _, xs = jax.lax.scan(stepped, x0, (chiefs, controls, ks))
+    states = jnp.concatenate([x0[None], xs])
+    at_k = jnp.arange(states.shape[0]).reshape((-1,) + (1,) * (states.ndim - 1)) == k_reset
+    return jnp.where(at_k, x_reset, states)

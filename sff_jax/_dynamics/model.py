@@ -18,7 +18,7 @@ from sff_jax._dynamics.hill_models import (
     kepler_field,
     keplerian_chief,
 )
-from sff_jax._dynamics.truth import truth, truth_initial_state, truth_to_hill
+from sff_jax._dynamics.truth import truth, truth_initial_state, truth_to_hill, truth_with_hill
 from sff_jax._scenario.params import DynamicsParams
 
 
@@ -72,6 +72,18 @@ class Model(eqx.Module):
     def to_hill(self, x: Array, params: DynamicsParams) -> HillState:
         """Hill state of the deputy from the model state."""
         return x
+
+    def with_hill(self, x: Array, X_hill: HillState, params: DynamicsParams) -> Array:
+        """The model state `x` (at some time t) with the deputy moved to the Hill state
+        `X_hill`, any other part (a chief carried in the state) kept: where a re-plan from an
+        estimated state starts (the guidance loop, docs/guidance.md). A model whose state is
+        the Hill state needs nothing; one with a state of its own (its own `to_hill`) must
+        implement it to be guided."""
+        if type(self).to_hill is not Model.to_hill:
+            raise NotImplementedError(
+                f"model {self.name!r} has a state of its own (it defines to_hill): implement "
+                "with_hill(x, X_hill, params) to re-plan on it (docs/user-models.md)")
+        return X_hill
 
 
 class HCW(Model):
@@ -128,6 +140,9 @@ class InertialTruth(Model):
 
     def to_hill(self, x, params):
         return truth_to_hill(x, params)
+
+    def with_hill(self, x, X_hill, params):
+        return truth_with_hill(x, X_hill, params)
 
 
 MODELS: dict[str, Model] = {m.name: m for m in (HCW(), Kepler(), DifferentialJ2(),

@@ -77,6 +77,14 @@ def truth_initial_state(X_hill: HillState, params: DynamicsParams) -> TruthState
     `truth_to_hill`)."""
     r_c, v_c = elements_to_rv(params.a, params.e, params.i, params.raan, params.argp,
                               jnp.cos(params.nu0), jnp.sin(params.nu0), params.mu)
+    return truth_with_hill(jnp.concatenate([r_c, v_c, jnp.zeros(6)]), X_hill, params)
+
+
+def truth_with_hill(state: TruthState, X_hill: HillState, params: DynamicsParams) -> TruthState:
+    """The truth state with the chief kept and the deputy placed at Hill state `X_hill` in the
+    chief's osculating Hill frame (inverse of `truth_to_hill` for the deputy part): where a
+    re-plan from an estimated Hill state starts."""
+    r_c, v_c = state[0:3], state[3:6]
     rot, omega = osculating_hill_frame(r_c, v_c, params)
     rho = jnp.stack([X_hill[0], X_hill[2], X_hill[4]])
     rho_dot = jnp.stack([X_hill[1], X_hill[3], X_hill[5]])

@@ -101,6 +101,29 @@ def project_onto_limits(u, u_max, norm: str, axis: int):
     return u * jnp.minimum(1.0, u_max / jnp.maximum(size, 1e-300))
 
 
+class ErrorParams(eqx.Module):
+    """The `[errors]` of a guided flight as arrays (`Errors.params()`): each a 1σ, so that a
+    Monte-Carlo statistic can be differentiated with respect to it, and a zero switches it off
+    without recompiling (docs/guidance.md, error models)."""
+
+    nav_r: Scalar
+    """Navigation error per Hill position component, km."""
+    nav_v: Scalar
+    """Navigation error per Hill velocity component, km/s."""
+    thrust_scale: Scalar
+    """Thrust magnitude bias per run (fraction)."""
+    thrust_noise: Scalar
+    """Thrust magnitude error per step (fraction)."""
+    pointing: Scalar
+    """Pointing error per axis of the thrust's rotation vector, rad."""
+    initial_r: Scalar
+    """Initial-state dispersion per Hill position component, km."""
+    initial_v: Scalar
+    """Initial-state dispersion per Hill velocity component, km/s."""
+    accel: Scalar
+    """Constant unmodelled Hill-frame acceleration per axis, km/s²."""
+
+
 class ScenarioParams(eqx.Module):
     """Everything numeric about a transfer. `n_steps` (the grid size N) is the only static part."""
 

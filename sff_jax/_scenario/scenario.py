@@ -23,6 +23,7 @@ if TYPE_CHECKING:
     from sff_jax._scenario.params import (
         ControlLimits,
         DynamicsParams,
+        ErrorParams,
         RelativeOrbitParams,
         ScenarioParams,
     )
@@ -145,6 +146,63 @@ class Limits:
         return ControlLimits(u_max=_f64(self.u_max_km_s2), norm=self.norm)
 
 
+ERROR_KEYS = {
+    "nav_r_km": "1σ navigation error of each Hill position component at each guidance "
+                "instant (white), km",
+    "nav_v_km_s": "1σ navigation error of each Hill velocity component at each instant, km/s",
+    "thrust_scale": "1σ thrust magnitude error, a bias per run (0.01 = 1 %)",
+    "thrust_noise": "1σ thrust magnitude error, drawn anew each control step",
+    "thrust_pointing_deg": "1σ pointing error per axis of a small rotation of each step's "
+                           "thrust direction, degrees",
+    "initial_r_km": "1σ dispersion of each Hill position component of the true initial state "
+                    "about the nominal, km",
+    "initial_v_km_s": "1σ dispersion of each Hill velocity component of the initial state, km/s",
+    "accel_km_s2": "1σ per Hill axis of a constant unmodelled acceleration per run, km/s²",
+}
+"""The keys of the `[errors]` section (all optional, 0 by default, each ≥ 0) and what each
+1σ means (docs/guidance.md, error models)."""
+
+
+@dataclass(frozen=True)
+class Errors:
+    """The `[errors]` section: the navigation, actuation, initial-state and model errors a
+    guided flight is flown under (docs/guidance.md). Every field is a 1σ of a zero-mean
+    normal draw, ≥ 0, default 0; `ERROR_KEYS` says what each means. The draws come from a
+    JAX PRNG key per run, so a flight is reproducible from its seed."""
+
+    nav_r_km: float = 0.0
+    nav_v_km_s: float = 0.0
+    thrust_scale: float = 0.0
+    thrust_noise: float = 0.0
+    thrust_pointing_deg: float = 0.0
+    initial_r_km: float = 0.0
+    initial_v_km_s: float = 0.0
+    accel_km_s2: float = 0.0
+
+    def __post_init__(self):
+        for f in dataclasses.fields(self):
+            value = _check_number(f"errors.{f.name}", getattr(self, f.name))
+            if value < 0:
+                raise ScenarioError(f"errors.{f.name} = {value}: a standard deviation must be "
+                                    ">= 0")
+
+    @property
+    def any(self) -> bool:
+        """Whether any error is non-zero."""
+        return any(getattr(self, f.name) for f in dataclasses.fields(self))
+
+    def params(self) -> ErrorParams:
+        """The errors as a float64 pytree (pointing in radians) for `jit`/`vmap`/`grad`."""
+        from sff_jax._scenario.params import ErrorParams
+
+        return ErrorParams(
+            nav_r=_f64(self.nav_r_km), nav_v=_f64(self.nav_v_km_s),
+            thrust_scale=_f64(self.thrust_scale), thrust_noise=_f64(self.thrust_noise),
+            pointing=_f64(math.radians(self.thrust_pointing_deg)),
+            initial_r=_f64(self.initial_r_km), initial_v=_f64(self.initial_v_km_s),
+            accel=_f64(self.accel_km_s2))
+
+
 @dataclass(frozen=True)
 class Scenario:
     """One reconfiguration problem: chief, deputy initial → final relative orbit, timing, model.
@@ -152,7 +210,9 @@ class Scenario:
     Units: km, s, degrees. `j2` switches J2 on (value `J2_EARTH`) for the plant and the J2-aware
     models. `q_weight`, `r_weight` give Q = q·I₆ and R = r·I₃ (thesis: Q = I₆, R = 1e9·I₃).
     A chief whose perigee is below the Earth's surface is refused unless
-    `allow_subsurface_perigee` is set (docs/conventions.md, erratum 9).
+    `allow_subsurface_perigee` is set (docs/conventions.md, erratum 9). `errors`: the
+    `[errors]` a guided flight is flown under (`sff_jax.fly`, `sff-jax guide`); solves ignore
+    it.
     """
 
     chief: ChiefElements
@@ -167,6 +227,7 @@ class Scenario:
     plant: PlantOverride | None = None
     allow_subsurface_perigee: bool = False
     limits: Limits | None = None
+    errors: Errors | None = None
     name: str = "custom"
     notes: str = ""
 
@@ -214,6 +275,8 @@ class Scenario:
             if not isinstance(self.limits, Limits):
                 raise ScenarioError(f"limits = {self.limits!r}: must be a [limits] section")
             self.limits.check()
+        if self.errors is not None and not isinstance(self.errors, Errors):
+            raise ScenarioError(f"errors = {self.errors!r}: must be an [errors] section")
 
     def _check_perigee(self, prefix: str, chief: ChiefElements) -> None:
         if chief.perigee_km < R_EARTH_KM and not self.allow_subsurface_perigee:
@@ -293,4 +356,6 @@ class Scenario:
                             "j2": self.plant_j2}
         if self.limits is not None:
             out["limits"] = dataclasses.asdict(self.limits)
+        if self.errors is not None:
+            out["errors"] = dataclasses.asdict(self.errors)
         return out

@@ -6,7 +6,9 @@ import tomllib
 from pathlib import Path
 
 from sff_jax._scenario.scenario import (
+    ERROR_KEYS,
     ChiefElements,
+    Errors,
     Limits,
     PlantOverride,
     RelativeOrbit,
@@ -23,8 +25,8 @@ _WEIGHTS_OPTIONAL = ("q", "r")
 _PLANT_OPTIONAL = ("a_km", "e", "j2")
 _LIMITS_KEYS = ("u_max_km_s2",)
 _LIMITS_OPTIONAL = ("norm",)
-_TOP_LEVEL = ("chief", "deputy", "transfer", "model", "weights", "plant", "limits", "name",
-              "notes")
+_TOP_LEVEL = ("chief", "deputy", "transfer", "model", "weights", "plant", "limits", "errors",
+              "name", "notes")
 
 
 def _table(doc: dict, key: str, path: str, required: bool = True) -> dict:
@@ -84,6 +86,11 @@ def scenario_from_mapping(doc: dict, name: str = "custom") -> Scenario:
         limits_table = _table(doc, "limits", "limits")
         _keys(limits_table, "limits", _LIMITS_KEYS, _LIMITS_OPTIONAL)
         limits = Limits(**limits_table)
+    errors = None
+    if "errors" in doc:
+        errors_table = _table(doc, "errors", "errors")
+        _keys(errors_table, "errors", (), tuple(ERROR_KEYS))
+        errors = Errors(**errors_table)
     for key in ("name", "notes"):
         if key in doc and not isinstance(doc[key], str):
             raise ScenarioError(f"{key} = {doc[key]!r}: must be a string")
@@ -96,7 +103,7 @@ def scenario_from_mapping(doc: dict, name: str = "custom") -> Scenario:
         mu_km3_s2=model.get("mu_km3_s2", defaults["mu_km3_s2"].default),
         q_weight=weights.get("q", defaults["q_weight"].default),
         r_weight=weights.get("r", defaults["r_weight"].default),
-        plant=plant, limits=limits,
+        plant=plant, limits=limits, errors=errors,
         allow_subsurface_perigee=chief.get("allow_subsurface_perigee", False),
         name=doc.get("name", name), notes=doc.get("notes", ""),
     )
@@ -164,4 +171,7 @@ def scenario_to_toml(scenario: Scenario) -> str:
     if s.limits is not None:
         lines += ["", "[limits]", f"u_max_km_s2 = {_toml_value(s.limits.u_max_km_s2)}",
                   f"norm = {_toml_value(s.limits.norm)}"]
+    if s.errors is not None:
+        lines += ["", "[errors]"]
+        lines += [f"{key} = {_toml_value(getattr(s.errors, key))}" for key in ERROR_KEYS]
     return "\n".join(lines) + "\n"

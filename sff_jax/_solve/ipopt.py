@@ -194,10 +194,15 @@ class IpoptTransfer:
                     {"print_level": 0, "tol": tol, "constr_viol_tol": 1e-12,
                      "sb": "yes", "max_iter": 200})
 
-    def solve(self, scenario: Scenario, controls0: np.ndarray | None = None) -> IpoptResult:
+    def solve(self, scenario: Scenario, controls0: np.ndarray | None = None, *,
+              x0: np.ndarray | None = None, t0_s: float = 0.0) -> IpoptResult:
+        """Solve the scenario's problem, or with `x0` (the Hill state at `t0_s`, a whole
+        number of steps) its remaining part from there to t_f: the re-plan a guided flight
+        makes (docs/guidance.md); the problem is then built for the remaining steps."""
         from sff_jax._scenario.relative_orbit import initial_state, target_state
 
-        if scenario.n_steps != self.n_steps or scenario.dt_s != self.dt:
+        skipped = int(round(t0_s / scenario.dt_s))
+        if scenario.n_steps - skipped != self.n_steps or scenario.dt_s != self.dt:
             raise ValueError("scenario grid differs from the one this problem was built for")
         norm = None if scenario.limits is None else scenario.limits.norm
         if norm != self.norm:
@@ -206,17 +211,17 @@ class IpoptTransfer:
         scale = 1.0 if scenario.limits is None else float(scenario.limits.u_max_km_s2)
         p = scenario.params()
         opti = self._opti
-        times = self.dt * np.arange(self.n_steps)
+        times = skipped * self.dt + self.dt * np.arange(self.n_steps)
         sub = np.stack([times, times + self.dt / 2, times + self.dt], axis=1).reshape(-1)
         opti.set_value(self._chief, _chief_numbers(scenario, sub).T)
-        opti.set_value(self._x0, np.asarray(initial_state(p)))
+        start = np.asarray(initial_state(p)) if x0 is None else np.asarray(x0, dtype=float)
+        opti.set_value(self._x0, start)
         opti.set_value(self._xf, np.asarray(target_state(p)))
         opti.set_value(self._omega, float(p.dynamics.mean_motion))
         opti.set_value(self._r, scenario.r_weight)
         opti.set_value(self._u_scale, scale)
         opti.set_initial(self._V, 0 if controls0 is None else np.asarray(controls0).T / scale)
-        opti.set_initial(self._X, np.tile(np.asarray(initial_state(p))[:, None],
-                                          (1, self.n_steps + 1)))
+        opti.set_initial(self._X, np.tile(start[:, None], (1, self.n_steps + 1)))
         t0 = time.perf_counter()
         try:
             sol = opti.solve()

@@ -23,9 +23,11 @@ import jax.numpy as jnp
 from sff_jax._autodiff.implicit import AbstractAdjoint, ImplicitAdjoint, differentiable_run
 from sff_jax._common.status import Status
 from sff_jax._control.closed_loop import solve_fsdre, solve_lqr, solve_sdre
+from sff_jax._control.finite_sdre import finite_sdre
+from sff_jax._control.lqr import lqr_tracker
 from sff_jax._control.lqr_nn.controller import LQRNNSettings, solve_lqr_nn
 from sff_jax._control.sdc import sdc_form
-from sff_jax._control.sdre import DESIGNS
+from sff_jax._control.sdre import DESIGNS, SDRETracker, sdre_tracker
 from sff_jax._dynamics.discrete import SCHEMES, DiscreteMap
 from sff_jax._dynamics.model import Model, default_plant, get_model, is_builtin
 from sff_jax._scenario.params import ScenarioParams
@@ -56,6 +58,13 @@ class AbstractSolver(eqx.Module):
     def solve(self, params: ScenarioParams, model: Model, *, guess, adjoint: AbstractAdjoint,
               verify: bool) -> Solution:
         raise NotImplementedError
+
+    def feedback(self, params: ScenarioParams):
+        """(controller, its initial state) of a feedback method, `controller(t, X, c) ->
+        (U, c)` as `simulate_controller` takes it: what a guided flight flies on the
+        estimated state (`sff_jax.fly`)."""
+        raise ValueError(f"{self.method} is not a feedback controller: fly it with "
+                         "sff_jax.fly, which re-plans it")
 
 
 class AbstractIterativeSolver(AbstractSolver):
@@ -218,6 +227,9 @@ class LQR(AbstractSolver):
     def solve(self, params, model, *, guess, adjoint, verify):
         return solve_lqr(params, model=model)
 
+    def feedback(self, params):
+        return lqr_tracker(params)[0], None
+
 
 class SDRE(AbstractSolver):
     """Infinite-time SDRE tracking (thesis ch. 5.1), the CARE re-solved every step.
@@ -251,6 +263,12 @@ class SDRE(AbstractSolver):
                           integral=self.integral, integral_weight=self.integral_weight,
                           feedforward=self.feedforward)
 
+    def feedback(self, params):
+        controller = sdre_tracker(params, sdc=self.sdc, feedforward=self.feedforward,
+                                  design=self.design, integral=self.integral,
+                                  integral_weight=self.integral_weight)
+        return controller, SDRETracker.initial_state()
+
 
 class FiniteSDRE(AbstractSolver):
     """Finite-time SDRE with the hard terminal constraint (thesis ch. 5.2), Q = 0; `sdc` as
@@ -261,6 +279,10 @@ class FiniteSDRE(AbstractSolver):
 
     def solve(self, params, model, *, guess, adjoint, verify):
         return solve_fsdre(params, model=model, sdc=self.sdc)
+
+    def feedback(self, params):
+        controller = finite_sdre(params, sdc=self.sdc)
+        return controller, controller.initial_plan()
 
 
 class LQRNN(AbstractSolver):

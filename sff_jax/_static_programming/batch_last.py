@@ -98,19 +98,34 @@ class _BatchLastModel(Model):
         return field_last(self.inner)(chief, x, U, params)
 
 
+def update_last(B, U, dY, r_k, limits=None):
+    """The closed-form update (thesis eq. MPSP_CNTRL) from the sensitivities `B` (N, p, m, G)
+    at the controls `U` (N, m, G), batch last: the sums A = Σ B_kB_kᵀ and b = Σ B_kU_k as
+    fused reductions over k (accumulating them inside the scan was slower), then
+    `closed_form_update_last`."""
+    A_acc = (B[:, :, None] * B[:, None]).sum(axis=(0, 3))
+    b_acc = (B * U[:, None]).sum(axis=(0, 2))
+    return closed_form_update_last(B, dY, r_k, A_acc, b_acc, limits, U)
+
+
 def chunk_update(fmap: DiscreteMap, U, states, x0, dY, chiefs, dyn, dt, r_k, limits=None):
     """One MPSP update for G scenarios, all arrays batch last: `U` (N, m, G), `states`
     (N+1, n, G) under `U` (from `chunk_evaluate`), `x0` (n, G), `dY` (p, G), `chiefs` leaves
     (N, G), `dyn` leaves (G,), `dt` and `r_k` (G,), `limits` (`ControlLimits` with `u_max`
     (G,), or None).
 
-    W_N = ∂h/∂X_N, then per step, in one
-    reverse scan: the columns of ∂F_k/∂X_k and ∂F_k/∂U_k by n + m JVPs, B_k = W_{k+1}∂F_k/∂U_k,
-    W_k = W_{k+1}∂F_k/∂X_k (thesis eq. b_coeff); then the sums A = Σ B_kB_kᵀ and
-    b = Σ B_kU_k of eq. MPSP_CNTRL as fused reductions over k (accumulating them inside the
-    scan was slower).
+    B_k from `chunk_sensitivities`, then `update_last`.
     """
     del x0
+    return update_last(chunk_sensitivities(fmap, U, states, chiefs, dyn, dt), U, dY, r_k,
+                       limits)
+
+
+def chunk_sensitivities(fmap: DiscreteMap, U, states, chiefs, dyn, dt):
+    """B_k = ∂Y_N/∂U_k (N, p, m, G) of G scenarios, batch last (arguments as
+    `chunk_update`'s): W_N = ∂h/∂X_N, then per step, in one reverse scan, the columns of
+    ∂F_k/∂X_k and ∂F_k/∂U_k by n + m JVPs, B_k = W_{k+1}∂F_k/∂U_k, W_k = W_{k+1}∂F_k/∂X_k
+    (thesis eq. b_coeff)."""
     fmap_last = map_last(fmap)
     n, m, G = states.shape[1], U.shape[1], U.shape[-1]
     step = fmap_last.step
@@ -130,9 +145,7 @@ def chunk_update(fmap: DiscreteMap, U, states, x0, dY, chiefs, dyn, dt, r_k, lim
         return matmul_last(W, cols[:, :n]), B_k
 
     _, B = jax.lax.scan(back, W_N, (chiefs, states[:-1], U), reverse=True)  # (N, p, m, G)
-    A_acc = (B[:, :, None] * B[:, None]).sum(axis=(0, 3))
-    b_acc = (B * U[:, None]).sum(axis=(0, 2))
-    return closed_form_update_last(B, dY, r_k, A_acc, b_acc, limits, U)
+    return B
 
 
 def _to_chunks(x, size, chunk):
@@ -162,7 +175,7 @@ def batch_last(single, chunk_kernel):
     @fn.def_vmap
     def rule(axis_size, in_batched, *args):
         args = jax.tree.map(
-            lambda a, batched: a if batched else jnp.broadcast_to(a, (axis_size,) + a.shape),
+            lambda a, batched: a if batched else jnp.broadcast_to(a, (axis_size,) + jnp.shape(a)),
             args, tuple(in_batched))
         chunk = min(CHUNK, axis_size)
         chunked = jax.tree.map(lambda a: _to_chunks(a, axis_size, chunk), args)

@@ -27,7 +27,12 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from sff_jax._dynamics.discrete import RK4_NODES, DiscreteMap, chiefs_at_nodes
+from sff_jax._dynamics.discrete import (
+    RK4_NODES,
+    DiscreteMap,
+    chiefs_at_nodes,
+    reset_rollout,
+)
 from sff_jax._dynamics.model import Model, default_plant, get_model
 from sff_jax._dynamics.rk import TABLEAUX, rk_step, stage_nodes
 from sff_jax._dynamics.simulate import Integrator, simulate
@@ -39,7 +44,6 @@ from sff_jax._static_programming.hill_kernel import hill_gmpsp_chunk_update
 from sff_jax._static_programming.iteration import (
     IterationOptions,
     closed_form_update,
-    closed_form_update_last,
     iterate,
 )
 from sff_jax._static_programming.mpsp import DEFAULT_OPTIONS, Run, initial_guess, uses_batch_last
@@ -80,21 +84,20 @@ def _solver_chiefs(model: Model, params, n_steps: int, dt, forward: str, adjoint
     return guess, fwd, adj
 
 
-def fixed_step_rollout(model: Model, params, x0, U, dt, method: str, chiefs):
-    """Model states X_0…X_N (N+1, n): one `method` step per ZOH interval."""
-    def step(x, chief_u):
-        chief, u = chief_u
-        x_next = rk_step(lambda c, y: model.field(c, y, u, params), chief, x, dt, method)
-        return x_next, x_next
+def fixed_step_rollout(model: Model, params, x0, U, dt, method: str, chiefs, reset=None):
+    """Model states X_0…X_N (N+1, n): one `method` step per ZOH interval. `reset = (k, x_k)`:
+    the state set to x_k at step k (a re-plan, `reset_rollout`)."""
+    def step(chief, x, u):
+        return rk_step(lambda c, y: model.field(c, y, u, params), chief, x, dt, method)
 
-    _, xs = jax.lax.scan(step, x0, (chiefs, U))
-    return jnp.concatenate([x0[None], xs])
+    return reset_rollout(step, x0, chiefs, U, reset)
 
 
-def fixed_step_rollout_last(model: Model, U, x0, chiefs, dyn, dt, method: str):
+def fixed_step_rollout_last(model: Model, U, x0, chiefs, dyn, dt, method: str, reset=None):
     """`fixed_step_rollout` for G scenarios, batch last: `U` (N, m, G), `x0` (n, G),
     `chiefs` leaves (N, s, G), `dyn` leaves (G,), `dt` (G,) → states (N+1, n, G)."""
-    return fixed_step_rollout(_batch_last.model_last(model), dyn, x0, U, dt, method, chiefs)
+    return fixed_step_rollout(_batch_last.model_last(model), dyn, x0, U, dt, method, chiefs,
+                              reset)
 
 
 def _adjoint_rhs(model: Model, params, chief, y, u, field=None):
@@ -147,8 +150,15 @@ def gmpsp_chunk_update(model: Model, method: str, U, states, dY, chiefs, dyn, dt
     `chiefs` leaves (N, s, G), `dyn` leaves (G,), `dt`, `r_k` (G,). The same backward adjoint
     as `gmpsp_sensitivities` (fixed-step `method`), its right-hand side vmapped over the last
     axis, so a step's arithmetic runs over all G scenarios at once instead of over the six
-    entries of one state. `limits`: as `chunk_update`'s. **Returns:** U_new (N, m, G),
-    cond₁(A_λ) (G,), infeasible (G,)."""
+    entries of one state (`gmpsp_chunk_sensitivities`). `limits`: as `chunk_update`'s.
+    **Returns:** U_new (N, m, G), cond₁(A_λ) (G,), infeasible (G,)."""
+    B = gmpsp_chunk_sensitivities(model, method, U, states, chiefs, dyn, dt)
+    return _batch_last.update_last(B, U, dY, r_k, limits)
+
+
+def gmpsp_chunk_sensitivities(model: Model, method: str, U, states, chiefs, dyn, dt):
+    """B_k (N, p, m, G) of G scenarios, batch last, by the backward adjoint of
+    `gmpsp_sensitivities` (arguments as `gmpsp_chunk_update`'s)."""
     field = _batch_last.field_last(model)
 
     def rhs(c, y, u, d):
@@ -162,9 +172,7 @@ def gmpsp_chunk_update(model: Model, method: str, U, states, dY, chiefs, dyn, dt
         return W_k, S
 
     _, B = jax.lax.scan(back, W_N, (U, states[1:], chiefs), reverse=True)  # (N, p, m, G)
-    A_acc = (B[:, :, None] * B[:, None]).sum(axis=(0, 3))
-    b_acc = (B * U[:, None]).sum(axis=(0, 2))
-    return closed_form_update_last(B, dY, r_k, A_acc, b_acc, limits, U)
+    return B
 
 
 def check_integrations(forward: str, backward: str,

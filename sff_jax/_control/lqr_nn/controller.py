@@ -129,7 +129,12 @@ def _actual_disturbance(model: Model, plant, A, t, x, U):
 
 
 def _closed_loop(model: Model, params: ScenarioParams, settings: LQRNNSettings,
-                 integrator: Integrator) -> LQRNNRun:
+                 integrator: Integrator, X0=None, sense=None, act=None) -> LQRNNRun:
+    """The closed loop from the Hill state `X0` (default the scenario's). A guided flight
+    (`sff_jax.fly`) passes `sense(k) -> navigation offset (6,)`, added to every state the
+    controller and its identifier see over [t_k, t_k + Δt), and `act(k, U) -> acceleration
+    (3,)`, what the plant feels for the command U (thrust errors, an unmodelled
+    acceleration); the networks are told the command."""
     tracker, care = lqr_tracker(params)
     A, target = tracker.A, tracker.target
     Q, R = weight_matrices(params)
@@ -145,16 +150,18 @@ def _closed_loop(model: Model, params: ScenarioParams, settings: LQRNNSettings,
         feedforward = HILL_B.T @ (A @ x_d - target.rate(t))
         return care.P @ (X - x_d), X - x_d, feedforward
 
-    def field(t, z, U):
+    def field(t, z, args):
+        U, U_plant, offset = args
         x, Xa, W = z
-        X = model.to_hill(x, plant)
+        X = model.to_hill(x, plant) + offset
         Xa_dot, W_dot = identifier_rates(gains, scales, A, t, X, Xa, W, U)
-        return model.vector_field(t, x, U, plant), Xa_dot, W_dot
+        return model.vector_field(t, x, U_plant, plant), Xa_dot, W_dot
 
     def step(carry, k):
         x, Xa, W, Wc, ok = carry
         t = k * dt
-        X = model.to_hill(x, plant)
+        offset = jnp.zeros(6) if sense is None else sense(k)
+        X = model.to_hill(x, plant) + offset
         lam1, _, ff = lqr_part(t, X)
         phi = settings.rbf.features(X / scales.state)
         d_now = identified(W, basis(scales, t, X))
@@ -175,13 +182,14 @@ def _closed_loop(model: Model, params: ScenarioParams, settings: LQRNNSettings,
                                 settings.r1)
         lam2 = step_spec.extra_costate(Wc.T @ phi, d_now)
         U = control_from_costate(R, HILL_B, lam1 + lam2) - ff
-        (x_new, Xa_new, W_new), success = integrator.solve_interval(field, (x, Xa, W), U, t,
-                                                                    t_next)
+        U_plant = U if act is None else act(k, U)
+        (x_new, Xa_new, W_new), success = integrator.solve_interval(
+            field, (x, Xa, W), (U, U_plant, offset), t, t_next)
         ok = ok & success
         record = (X, U, Xa, W, _actual_disturbance(model, plant, A, t, x, U), d_now, lam2)
         return (x_new, Xa_new, W_new, Wc, ok), record
 
-    X0 = initial_state(params)
+    X0 = initial_state(params) if X0 is None else X0
     x0 = model.initial_state(X0, plant)
     n_c = settings.rbf.centres.shape[0]
     carry0 = (x0, X0, jnp.zeros((3, BASIS_SIZE)), jnp.zeros((n_c + 1, 6)), jnp.array(True))

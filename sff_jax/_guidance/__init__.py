@@ -1,0 +1,1 @@
+"""Closed-loop guidance under navigation, actuation and model errors (docs/guidance.md)."""
