@@ -59,6 +59,26 @@ def test_with_no_errors_a_feedback_flight_is_its_closed_loop_solve(solver):
     assert float(jnp.max(jnp.abs(flight.terminal_error - sol.terminal_error))) <= 1e-10
 
 
+def test_lqr_nn_flies_on_the_estimate_and_records_the_true_states():
+    """Its networks see the estimate; the flight's states are the plant's, from the true
+    initial state to the terminal error."""
+    flight = sj.fly(SHORT.replace(tf_s=100.0, errors=ERRORS), sj.LQRNN(),
+                    key=jax.random.PRNGKey(5))
+    # to the round trip through the plant's ECI state (the navigation offsets are ~1e-3 km)
+    np.testing.assert_allclose(flight.states[0], flight.initial_state, rtol=1e-14, atol=1e-18)
+    np.testing.assert_array_equal(flight.states[-1] - flight.target, flight.terminal_error)
+    assert float(jnp.max(jnp.abs(flight.initial_state - sj.initial_state(SHORT.params())))) > 0
+
+
+def test_the_schedule_counts_replans_with_enough_horizon_left():
+    assert sj.Guidance(every_s=100.0).schedule(2000, 1.0) == (100, 19)
+    assert sj.Guidance(every_s=100.0, min_horizon_s=300.0).schedule(2000, 1.0) == (100, 17)
+    assert sj.Guidance(every_s=100.0, open_loop=True).schedule(2000, 1.0) == (100, 0)
+    # never fewer than two steps left: six conditions, three controls a step
+    assert sj.Guidance(every_s=1.0, min_horizon_s=1.0).schedule(5, 1.0) == (1, 3)
+    assert sj.Guidance(every_s=2.0, dt_s=0.5).schedule(40, 1.0) == (4, 9)
+
+
 def test_each_replan_is_the_ipopt_optimum_of_the_remaining_problem():
     """Re-plans of a flight with errors (MPSP-RK4 on the Kepler model, the model IPOPT's
     peer writes too): from the estimated state at t_k with the past frozen, the re-plan's
@@ -157,6 +177,7 @@ def test_a_monte_carlo_is_reproducible_and_resumes_to_the_same_rows(tmp_path, mo
     a, b = sj.read_guide(str(tmp_path / "a")), sj.read_guide(str(tmp_path / "b"))
     pd.testing.assert_frame_equal(_rows(a), _rows(b), check_exact=True)
     assert len(a) == 12 and list(a["method"].unique()) == ["lqr", "sdre"]
+    assert set(a["plan_status"]) == {"none"} and set(a["replan_status"]) == {"none"}
     assert len(pd.read_parquet(tmp_path / "a")) == 12  # a plain Parquet dataset
 
     calls = []

@@ -13,7 +13,6 @@ BUNDLE_RUNS = 20
 def guide_arguments(p: argparse.ArgumentParser) -> None:
     """`sff-jax guide`: its description and arguments."""
     from sff_jax._cli.main import (
-        EXIT_STATUSES,
         MAX_ITERATIONS,
         _add_scenario_args,
         _int_at_least,
@@ -31,10 +30,11 @@ def guide_arguments(p: argparse.ArgumentParser) -> None:
         "mpsp-open and gmpsp-open fly their first plan out; lqr, sdre, fsdre and lqr-nn "
         "feed the estimate back every step. Methods named together see the same draws. "
         "Rows (one per method and run) go to --out as a Parquet dataset, resumable.")
-    p.epilog = ("exit status: 0 every plan converged and every plant integration succeeded; "
-                "3 a first plan did not converge or an integration failed; 2 bad input. "
-                "A re-plan ending max_iterations has spent its --replan-iterations budget, as "
-                "designed. --json writes NaN and infinity as null. " + EXIT_STATUSES)
+    p.epilog = ("exit status: 0 every first plan converged, no re-plan diverged, failed or "
+                "was infeasible, and every plant integration succeeded; 3 otherwise; 2 bad "
+                "input. A re-plan ending max_iterations has spent its --replan-iterations "
+                "budget, as designed; a re-plan that diverged or failed is not flown (the "
+                "previous plan goes on). --json writes NaN and infinity as null.")
     p.add_argument("--method", required=True, metavar="M[,M...]",
                    help=f"comma-separated, from {', '.join(GUIDE_METHODS)}")
     _add_scenario_args(p)
@@ -52,7 +52,7 @@ def guide_arguments(p: argparse.ArgumentParser) -> None:
                    help="mpsp, gmpsp: fly the first plan with no re-plans (as -open)")
     p.add_argument("--runs", type=_int_at_least(1, 10_000_000), default=100,
                    help="runs per method (default 100)")
-    p.add_argument("--seed", type=_int_at_least(0), default=0,
+    p.add_argument("--seed", type=_int_at_least(0, 2**32 - 1), default=0,
                    help="the draws' seed (default 0): run r draws from fold_in(key(seed), r)")
     p.add_argument("--out", metavar="DIR", default=None,
                    help="output directory (Parquet dataset); default: none kept")
@@ -136,6 +136,7 @@ def cmd_guide(args) -> int:
         if args.runs != 1 or len(methods) != 1:
             raise UsageError("--controls-out needs --runs 1 and one --method")
         _check_output_file("--controls-out", args.controls_out)
+        _check_output_file("--controls-out", initial_state_path(args.controls_out))
     if args.resume and args.out is None:
         raise UsageError("--resume needs --out DIR")
     if args.plot:
@@ -168,8 +169,9 @@ def cmd_guide(args) -> int:
     figures = _plots(scenario, methods, guidance, args, df, floor) if args.plot else []
     if args.controls_out is not None:
         _controls_out(scenario, methods[0], guidance, args)
-    bad = (~df["success"].astype(bool)) | (df["plan_status"] != "converged") & df[
-        "method"].isin([*GUIDED, *(f"{m}-open" for m in GUIDED)])
+    failed = ("diverged", "failed", "infeasible")
+    bad = ((~df["success"].astype(bool)) | df["replan_status"].isin(failed)
+           | ~df["plan_status"].isin(["converged", "none"]))
     code = EXIT_NOT_CONVERGED if bool(bad.any()) else EXIT_OK
     if args.json:
         rows = []
@@ -202,14 +204,11 @@ def _fly(scenario, methods, guidance, args, out, meta):
 
 
 def _flights(scenario, method, guidance, args, runs):
-    """The full `Flight`s of the first `runs` runs of `method` (for figures and files)."""
-    import jax.numpy as jnp
+    """The full `Flight`s of the first `runs` runs of `method` (for files)."""
+    from sff_jax._guidance.monte_carlo import first_flights
 
-    from sff_jax._guidance.monte_carlo import batch_flights
-
-    fly = batch_flights(method, scenario, guidance, model=args.model, max_iter=args.max_iter,
-                        seed=args.seed, columns=False)
-    return fly(jnp.arange(runs))
+    return first_flights(method, scenario, guidance, runs, model=args.model,
+                         max_iter=args.max_iter, seed=args.seed)
 
 
 def _plots(scenario, methods, guidance, args, df, floor):

@@ -16,6 +16,7 @@ import jax
 import jax.numpy as jnp
 
 from sff_jax._common.custom_types import Array, Float
+from sff_jax._common.status import Status
 from sff_jax._dynamics.model import Model, default_plant, get_model
 from sff_jax._dynamics.simulate import Integrator
 from sff_jax._guidance.draws import (
@@ -33,14 +34,20 @@ from sff_jax._scenario.relative_orbit import initial_state, target_state
 from sff_jax._scenario.scenario import Errors, Scenario
 from sff_jax._static_programming.iteration import IterationOptions
 
+MIN_REPLAN_STEPS = 2
+"""The fewest control steps a re-plan may have left: six terminal conditions need at least six
+free control components (two steps of three)."""
+
 
 class Guidance(eqx.Module):
     """How a guided flight re-plans (all static).
 
     At every `every_s` seconds (a whole number of control steps) after t = 0 the method
     re-plans the remaining horizon from the estimated state, warm-started from the previous
-    plan, with at most `replan_iterations` updates; once fewer than `min_horizon_s` seconds
-    remain (default `every_s`) it flies the last plan out. `open_loop=True`: no re-plans, the
+    plan, with at most `replan_iterations` updates (default 1: one Newton step of the
+    remaining problem per instant, the real-time iteration); once fewer than `min_horizon_s` seconds
+    remain (default `every_s`; never fewer than two control steps) it flies the last plan
+    out. `open_loop=True`: no re-plans, the
     first plan flown under the same errors. The first plan is a full solve (the solver's own
     `max_iter`) from the estimated initial state. The feedback controllers ignore these.
 
@@ -80,7 +87,8 @@ class Guidance(eqx.Module):
                              f"steps (Δt = {dt_s} s)")
         every = int(round(ratio))
         horizon = self.every_s if self.min_horizon_s is None else self.min_horizon_s
-        min_steps = horizon / dt_s
+        # at least two steps left: six terminal conditions need six free control components
+        min_steps = max(horizon / dt_s, MIN_REPLAN_STEPS)
         replans = 0 if self.open_loop else sum(
             1 for j in range(1, -(-n_steps // every)) if n_steps - j * every >= min_steps - 1e-9)
         return every, replans
@@ -200,7 +208,10 @@ def fly_guided(params: ScenarioParams, solver, model: Model, errors: ErrorParams
             x, U, states, worst, most, total, ok = c
             est = estimate(plant.to_hill(x, params.plant), k0, draws, errors)
             run = planner.plan(U, Start(k=k0, x=model.with_hill(states[k0], est, dyn)), again)
-            return (x, run.controls, run.model_states, jnp.maximum(worst, run.status),
+            # a re-plan that diverged or failed is not flown: the previous plan goes on
+            bad = (run.status == Status.DIVERGED) | (run.status == Status.FAILED)
+            return (x, jnp.where(bad, U, run.controls),
+                    jnp.where(bad, states, run.model_states), jnp.maximum(worst, run.status),
                     jnp.maximum(most, run.iterations), total + run.iterations, ok)
 
         carry = jax.lax.cond((j >= 1) & (j <= replans), replan, lambda c: c, carry)
@@ -281,17 +292,15 @@ def fly_lqr_nn(params: ScenarioParams, solver, model: Model, errors: ErrorParams
 
     def act(k, u):
         u = u if params.limits is None else params.limits.clip(u)
-        return actuate(u, k, draws, errors) + a_dist
+        return u, actuate(u, k, draws, errors) + a_dist
 
     def sense(k):
         return estimate(jnp.zeros(6), k, draws, errors)
 
     run = _closed_loop(model, params, settings, PLANT_INTEGRATOR, X0=X0, sense=sense, act=act)
-    commands = run.controls if params.limits is None else jax.vmap(params.limits.clip)(
-        run.controls)
-    thrusts = jax.vmap(lambda k, u: actuate(u, k, draws, errors))(jnp.arange(n), commands)
-    return _flight("lqr-nn", params, draws, errors, a_dist, X0, run.states, commands, thrusts,
-                   run.success)
+    thrusts = jax.vmap(lambda k, u: actuate(u, k, draws, errors))(jnp.arange(n), run.controls)
+    return _flight("lqr-nn", params, draws, errors, a_dist, X0, run.states, run.controls,
+                   thrusts, run.success)
 
 
 def fly(params: ScenarioParams | Scenario, solver, *, key, errors=None,

@@ -84,8 +84,9 @@ def flight_arrays(flight: Flight) -> dict:
     """The per-run result arrays of a batched `Flight` (traceable, computed in the compiled
     call), with `trajectory`, its true Hill states at about `BUNDLE_POINTS` grid times."""
     err = flight.terminal_error
-    stride = max(1, (flight.states.shape[-2] - 1) // BUNDLE_POINTS)
-    return {"trajectory": flight.states[..., ::stride, :], "miss_km": flight.miss_km,
+    n = flight.states.shape[-2] - 1
+    keep = np.unique(np.append(np.arange(0, n + 1, max(1, n // BUNDLE_POINTS)), n))
+    return {"trajectory": flight.states[..., keep, :], "miss_km": flight.miss_km,
             "miss_v_km_s": flight.miss_v_km_s,
             "delta_v": flight.delta_v, "effort": flight.effort, "replans": flight.replans,
             "plan_status": flight.plan_status, "plan_iterations": flight.plan_iterations,
@@ -96,6 +97,28 @@ def flight_arrays(flight: Flight) -> dict:
 
 
 _LABELS = np.array([Status(code).label for code in range(max(Status) + 1)])
+NO_PLAN = "none"
+"""The status label of a plan that was not made: a feedback controller's, or the re-plans
+of a flight that made none (open loop)."""
+
+
+def status_labels(method: str, columns: dict) -> dict:
+    """`plan_status` and `replan_status` as labels (`Status` names, or `NO_PLAN`)."""
+    plan = _LABELS[columns["plan_status"]]
+    replan = _LABELS[columns["replan_status"]]
+    if method.removesuffix("-open") not in GUIDED:
+        plan = np.full(plan.shape, NO_PLAN, dtype=object)
+    replan = np.where(columns["replans"] == 0, NO_PLAN, replan).astype(object)
+    return {"plan_status": plan.astype(object), "replan_status": replan}
+
+
+def first_flights(method: str, scenario: Scenario, guidance: Guidance, runs: int, **kwargs):
+    """The full batched `Flight` of runs 0 … runs − 1 (`batch_flights` with `columns=False`,
+    the batch padded to a multiple of the local devices)."""
+    n_dev = len(jax.local_devices())
+    fly = batch_flights(method, scenario, guidance, columns=False, **kwargs)
+    flights = fly(jnp.arange(-(-runs // n_dev) * n_dev))
+    return jax.tree.map(lambda a: a[:runs], flights)
 
 
 def batch_flights(method: str, scenario: Scenario, guidance: Guidance, *,
@@ -122,10 +145,12 @@ def batch_flights(method: str, scenario: Scenario, guidance: Guidance, *,
 def guide_identity(scenario: Scenario, methods, guidance: Guidance, runs: int, seed: int,
                    chunk: int, model: str | None, max_iter: int | None) -> dict:
     """Everything that changes a row of a Monte Carlo (`sweep_identity`'s form)."""
-    options = {"methods": list(methods), "guidance": dataclasses.asdict(guidance)
-               if dataclasses.is_dataclass(guidance) else repr(guidance),
+    options = {"methods": list(methods), "guidance": guidance,
                "errors": dataclasses.asdict(scenario.errors or Errors()), "model": model,
-               "max_iter": max_iter}
+               "max_iter": max_iter,
+               # rows agree to rounding across machines, not bit for bit: a resume continues
+               # on the kind and count of devices the Monte Carlo started on
+               "devices": f"{jax.default_backend()} x{len(jax.local_devices())}"}
     return sweep_identity(scenario, "guide", options, f"runs={runs},seed={seed}", chunk,
                           {"runs": runs, "seed": seed})
 
@@ -146,7 +171,8 @@ def run_guide(scenario: Scenario, out_dir: str, *, methods=("mpsp",), runs: int 
     Chunks of `chunk` runs of one method are flown as one compiled call each (padded to the
     chunk size; every local device takes a slice) and written as they finish, so a killed
     Monte Carlo is continued by `resume=True`, which flies only the missing or damaged
-    chunks. `compute_s` is each chunk's wall time divided by its runs.
+    chunks. `compute_s` is each chunk's wall time (compile excluded) divided by the runs it
+    flew, padding included.
     """
     guidance = Guidance() if guidance is None else guidance
     methods = tuple(methods)
@@ -216,18 +242,16 @@ def run_guide(scenario: Scenario, out_dir: str, *, methods=("mpsp",), runs: int 
             wall = time.perf_counter() - t0
             columns = {"method": np.array([method] * rows.size, dtype=object), "run": rows}
             trajectories = np.asarray(out.pop("trajectory"))[:rows.size]
+            for key, value in out.items():
+                columns[key] = np.asarray(value)[:rows.size]
+            columns.update(status_labels(method, columns))
+            columns["compute_s"] = np.full(rows.size, wall / chunk)
+            write_parquet(chunk_path(out_dir, i), columns, tag, UNITS.get)
             if rows[0] == 0:  # the first chunk's trajectories, for the bundle figure
                 path = trajectory_path(out_dir, method)
                 with open(partial_path(path), "wb") as f:
                     np.save(f, trajectories)
                 os.replace(partial_path(path), path)
-            for key, value in out.items():
-                value = np.asarray(value)[:rows.size]
-                if key in ("plan_status", "replan_status"):
-                    value = _LABELS[value]
-                columns[key] = value
-            columns["compute_s"] = np.full(rows.size, wall / chunk)
-            write_parquet(chunk_path(out_dir, i), columns, tag, UNITS.get)
             written += 1
             bar.update(rows.size)
         bar.close()

@@ -34,7 +34,7 @@ def plot_guide(df, out_dir: str, bundles: dict | None = None, floor: dict | None
     if floor is not None:
         t = np.linspace(0, 2 * np.pi, 200)
         ax.plot(floor["p50"] * np.cos(t), floor["p50"] * np.sin(t), "k--", lw=1,
-                label=f"navigation floor, median {floor['p50']:.2e} km")
+                label=f"navigation floor, median 3-D miss {floor['p50']:.2e} km")
     ax.set_xscale("symlog", linthresh=lin)
     ax.set_yscale("symlog", linthresh=lin)
     ax.set_xlim(-2 * scale, 2 * scale)

@@ -46,15 +46,20 @@ class Start(eqx.Module):
     x: Array
 
 
+def _free(U, start_k):
+    """Where the steps of `U` (N, m[, G]) are free (j ≥ k), broadcastable against it:
+    (N, 1) or (N, 1, G) for `start_k` () or (G,)."""
+    return jnp.arange(U.shape[0]).reshape((-1,) + (1,) * (U.ndim - 1)) >= start_k
+
+
 def _masked_update(B, U, start_k, dY, r_k, limits, update):
-    """`update(B, U, dY, r_k, limits)` with B_j and U_j zeroed for the frozen steps j < k and
-    those controls put back afterwards. Either layout: `B` (N, p, m[, G]), `U` (N, m[, G]),
-    `start_k` () or (G,)."""
-    steps = jnp.arange(U.shape[0]).reshape((-1,) + (1,) * (U.ndim - 1))
-    free = steps >= start_k  # (N, 1) or (N, 1, G)
-    B = jnp.where(free[:, None], B, 0.0)
-    U_new, cond, infeasible = update(B, jnp.where(free, U, 0.0), dY, r_k, limits)
-    return jnp.where(free, U_new, U), cond, infeasible
+    """`update(B, U, dY, r_k, limits)` with the sensitivities B_j of the frozen steps j < k
+    zeroed, and those controls left at zero. Either layout: `B` (N, p, m[, G]), `U`
+    (N, m[, G]), `start_k` () or (G,)."""
+    free = _free(U, start_k)
+    U_new, cond, infeasible = update(jnp.where(free[:, None], B, 0.0), jnp.where(free, U, 0.0),
+                                     dY, r_k, limits)
+    return jnp.where(free, U_new, 0.0), cond, infeasible
 
 
 class Planner(eqx.Module):
@@ -150,10 +155,17 @@ class Planner(eqx.Module):
 
     def plan(self, U: Array, start: Start, options: IterationOptions):
         """Iterate from the controls `U` (N, 3; those before `start.k` stay as they are)
-        under `options`: an `IterationResult` (controls, model states under them, status,
-        update count, history)."""
+        under `options`: an `IterationResult` (controls, model states under them (those
+        before k are the map's under zero controls and mean nothing), status, update count,
+        and the history of the remaining problem)."""
         iterations = iterations_batch_last(*self._functions(), options,
                                            batched=self.batch_last)
         p = self.params
-        return iterations(U, start, self.chiefs, p.dynamics, p.dt, p.dt * p.r_weight,
-                          target_state(p), p.limits)
+        # The iteration carries the free controls alone (the frozen ones as zeros: after the
+        # reset nothing depends on them), so its stopping rules and effort history are those
+        # of the remaining problem; the frozen controls are put back afterwards.
+        free = _free(U, start.k)
+        result = iterations(jnp.where(free, U, 0.0), start, self.chiefs, p.dynamics, p.dt,
+                            p.dt * p.r_weight, target_state(p), p.limits)
+        return eqx.tree_at(lambda r: r.controls, result,
+                           jnp.where(free, result.controls, U))

@@ -132,9 +132,11 @@ def _closed_loop(model: Model, params: ScenarioParams, settings: LQRNNSettings,
                  integrator: Integrator, X0=None, sense=None, act=None) -> LQRNNRun:
     """The closed loop from the Hill state `X0` (default the scenario's). A guided flight
     (`sff_jax.fly`) passes `sense(k) -> navigation offset (6,)`, added to every state the
-    controller and its identifier see over [t_k, t_k + Δt), and `act(k, U) -> acceleration
-    (3,)`, what the plant feels for the command U (thrust errors, an unmodelled
-    acceleration); the networks are told the command."""
+    controller and its identifier see over [t_k, t_k + Δt) (the virtual plant starts at the
+    first estimate), and `act(k, U) -> (command, acceleration)`: the command the thrusters are
+    given for the controller's U (saturated at a limit), which the networks are told and the
+    run records, and what the plant feels (thrust errors, an unmodelled acceleration). The
+    recorded `states` are the plant's, without the offset."""
     tracker, care = lqr_tracker(params)
     A, target = tracker.A, tracker.target
     Q, R = weight_matrices(params)
@@ -161,7 +163,8 @@ def _closed_loop(model: Model, params: ScenarioParams, settings: LQRNNSettings,
         x, Xa, W, Wc, ok = carry
         t = k * dt
         offset = jnp.zeros(6) if sense is None else sense(k)
-        X = model.to_hill(x, plant) + offset
+        X_true = model.to_hill(x, plant)
+        X = X_true + offset
         lam1, _, ff = lqr_part(t, X)
         phi = settings.rbf.features(X / scales.state)
         d_now = identified(W, basis(scales, t, X))
@@ -182,17 +185,19 @@ def _closed_loop(model: Model, params: ScenarioParams, settings: LQRNNSettings,
                                 settings.r1)
         lam2 = step_spec.extra_costate(Wc.T @ phi, d_now)
         U = control_from_costate(R, HILL_B, lam1 + lam2) - ff
-        U_plant = U if act is None else act(k, U)
+        U, U_plant = (U, U) if act is None else act(k, U)
         (x_new, Xa_new, W_new), success = integrator.solve_interval(
             field, (x, Xa, W), (U, U_plant, offset), t, t_next)
         ok = ok & success
-        record = (X, U, Xa, W, _actual_disturbance(model, plant, A, t, x, U), d_now, lam2)
+        record = (X_true, U, Xa, W, _actual_disturbance(model, plant, A, t, x, U_plant), d_now,
+                  lam2)
         return (x_new, Xa_new, W_new, Wc, ok), record
 
     X0 = initial_state(params) if X0 is None else X0
     x0 = model.initial_state(X0, plant)
     n_c = settings.rbf.centres.shape[0]
-    carry0 = (x0, X0, jnp.zeros((3, BASIS_SIZE)), jnp.zeros((n_c + 1, 6)), jnp.array(True))
+    Xa0 = X0 if sense is None else X0 + sense(0)
+    carry0 = (x0, Xa0, jnp.zeros((3, BASIS_SIZE)), jnp.zeros((n_c + 1, 6)), jnp.array(True))
     (x_f, Xa_f, W_f, Wc_f, ok), (Xs, Us, Xas, Ws, ds, dhs, lam2s) = jax.lax.scan(
         step, carry0, jnp.arange(params.n_steps))
     return LQRNNRun(
