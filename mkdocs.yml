@@ -19,6 +19,7 @@ nav:
       - G-MPSP: methods/gmpsp.md
       - LQR + NN: methods/lqr-nn.md
       - Control limits: methods/limits.md
+  - Guidance under errors: guidance.md
   - Gradients: gradients.md
   - Scenario file: scenario-file.md
   - Sweeps and results: sweeps.md
@@ -37,6 +38,7 @@ nav:
       - 06 LQR + NN: notebooks/06_lqr_nn.ipynb
       - 07 Your own model: notebooks/07_user_model.ipynb
       - 08 Control limits: notebooks/08_control_limits.ipynb
+      - 09 Guidance under errors: notebooks/09_guidance.ipynb
 
 theme:
   name: material

@@ -60,6 +60,7 @@ from sff_jax._guidance.floor import navigation_floor as navigation_floor
 from sff_jax._guidance.monte_carlo import guide_summary as guide_summary
 from sff_jax._guidance.monte_carlo import read_guide as read_guide
 from sff_jax._guidance.monte_carlo import run_guide as run_guide
+from sff_jax._guidance.smooth import smooth_quantile as smooth_quantile
 from sff_jax._runtime.compile_cache import enable_compilation_cache as enable_compilation_cache
 from sff_jax._runtime.environment import environment as environment
 from sff_jax._scenario.keys import SCENARIO_KEYS as SCENARIO_KEYS
@@ -122,7 +123,7 @@ __all__ = [
     "LQRNNSettings", "default_lqr_nn_settings", "simulate_lqr_nn", "lyapunov_check",
     # guidance under errors
     "fly", "Guidance", "Flight", "Errors", "ErrorParams", "ERROR_KEYS", "run_key",
-    "run_guide", "read_guide", "guide_summary", "navigation_floor",
+    "run_guide", "read_guide", "guide_summary", "navigation_floor", "smooth_quantile",
     # gradients
     "check_gradient", "GradientCheck", "solve_gradient",
     # sweeps and runtime

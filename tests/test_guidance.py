@@ -244,6 +244,45 @@ def test_mean_delta_v_gradient_in_the_final_phase_matches_central_differences():
     assert abs(float(grad - fd)) <= 1e-5 * abs(float(fd)), (float(grad), float(fd))
 
 
+def test_smooth_quantile_tends_to_the_sample_quantile_and_differentiates_implicitly():
+    x = jnp.asarray(np.random.default_rng(1).standard_normal(2000))
+    for q in (0.5, 0.95, 0.99):
+        assert abs(float(sj.smooth_quantile(x, q, 1e-4)) - np.quantile(np.asarray(x), q)) < 5e-3
+
+    def f(scale):
+        return sj.smooth_quantile(x * scale + scale**2, 0.95, 0.05)
+
+    slope = jax.jvp(f, (1.0,), (1.0,))[1]
+    h = 1e-5
+    assert abs(float(slope) - float((f(1 + h) - f(1 - h)) / (2 * h))) <= 1e-7 * abs(float(slope))
+
+
+@pytest.mark.slow
+def test_a_smooth_upper_quantile_of_delta_v_differentiates_in_the_transfer_time():
+    """d(smooth 95th-percentile Δv)/dt_f through the closed loop at fixed seeds (N fixed, Δt
+    moving, the re-plan schedule in steps: `Guidance(dt_s=...)`), against central
+    differences."""
+    scenario = SHORT.replace(errors=ERRORS)
+    build = sj.params_with(scenario, ("transfer.tf_s",))
+    guidance = sj.Guidance(every_s=100.0, dt_s=scenario.dt_s)
+    keys = jnp.stack([sj.run_key(1, r) for r in range(4)])
+    errors = ERRORS.params()
+
+    @jax.jit
+    def p95(tf):
+        p = build(tf[None])
+        dv = jax.vmap(lambda k: sj.fly(p, sj.MPSP(), key=k, errors=errors,
+                                       guidance=guidance).delta_v)(keys)
+        return sj.smooth_quantile(dv, 0.95, 1e-4)
+
+    tf = jnp.asarray(scenario.tf_s)
+    _, slope = jax.jit(lambda t: jax.jvp(p95, (t,), (jnp.ones(()),)))(tf)
+    h = 1e-2
+    fd = (p95(tf + h) - p95(tf - h)) / (2 * h)
+    assert float(slope) < 0  # a longer transfer is cheaper
+    assert abs(float(slope - fd)) <= 1e-5 * abs(float(fd)), (float(slope), float(fd))
+
+
 def test_quantile_confidence_intervals_are_the_binomial_order_statistics():
     from scipy.stats import binom
 
