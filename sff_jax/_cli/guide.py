@@ -30,8 +30,8 @@ def guide_arguments(p: argparse.ArgumentParser) -> None:
         "mpsp-open and gmpsp-open fly their first plan out; lqr, sdre, fsdre and lqr-nn "
         "feed the estimate back every step. Methods named together see the same draws. "
         "Rows (one per method and run) go to --out as a Parquet dataset, resumable.")
-    p.epilog = ("exit status: 0 every first plan converged, no re-plan diverged, failed or "
-                "was infeasible, and every plant integration succeeded; 3 otherwise; 2 bad "
+    p.epilog = ("exit status: 0 if every first plan converged, no re-plan diverged, failed "
+                "or was infeasible, and every plant integration succeeded; 3 otherwise; 2 bad "
                 "input. A re-plan ending max_iterations has spent its --replan-iterations "
                 "budget, as designed; a re-plan that diverged or failed is not flown (the "
                 "previous plan goes on). --json writes NaN and infinity as null.")
@@ -49,11 +49,13 @@ def guide_arguments(p: argparse.ArgumentParser) -> None:
                    type=_int_at_least(1, 1000), default=DEFAULT_REPLAN_ITERATIONS,
                    help=f"update budget of a re-plan (default {DEFAULT_REPLAN_ITERATIONS})")
     p.add_argument("--open-loop", action="store_true",
-                   help="mpsp, gmpsp: fly the first plan with no re-plans (as -open)")
+                   help="mpsp, gmpsp: fly the first plan with no re-plans (the same as "
+                        "naming mpsp-open, gmpsp-open)")
     p.add_argument("--runs", type=_int_at_least(1, 10_000_000), default=100,
                    help="runs per method (default 100)")
     p.add_argument("--seed", type=_int_at_least(0, 2**32 - 1), default=0,
-                   help="the draws' seed (default 0): run r draws from fold_in(key(seed), r)")
+                   help="the draws' seed (default 0): run r draws from "
+                        "fold_in(PRNGKey(seed), r)")
     p.add_argument("--out", metavar="DIR", default=None,
                    help="output directory (Parquet dataset); default: none kept")
     p.add_argument("--resume", action="store_true", help="continue a killed run in --out")

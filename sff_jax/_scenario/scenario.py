@@ -149,11 +149,12 @@ class Limits:
 ERROR_KEYS = {
     "nav_r_km": "1σ navigation error of each Hill position component at each guidance "
                 "instant (white), km",
-    "nav_v_km_s": "1σ navigation error of each Hill velocity component at each instant, km/s",
-    "thrust_scale": "1σ thrust magnitude error, a bias per run (0.01 = 1 %)",
-    "thrust_noise": "1σ thrust magnitude error, drawn anew each control step",
-    "thrust_pointing_deg": "1σ pointing error per axis of a small rotation of each step's "
-                           "thrust direction, degrees",
+    "nav_v_km_s": "1σ navigation error of each Hill velocity component at each guidance "
+                  "instant (white), km/s",
+    "thrust_scale": "1σ thrust magnitude error (fraction), a bias per run (0.01 = 1 %)",
+    "thrust_noise": "1σ thrust magnitude error (fraction), drawn anew each control step",
+    "thrust_pointing_deg": "1σ per Hill axis of the rotation vector turning each step's thrust "
+                           "off its command, degrees",
     "initial_r_km": "1σ dispersion of each Hill position component of the true initial state "
                     "about the nominal, km",
     "initial_v_km_s": "1σ dispersion of each Hill velocity component of the initial state, km/s",
