@@ -8,6 +8,8 @@ over guidance intervals (a re-plan, under a `lax.cond` on the interval index, th
 the interval's control steps on the plant), so one compiled program serves every run.
 """
 
+import dataclasses
+import functools
 import math
 
 import diffrax
@@ -32,7 +34,7 @@ from sff_jax._guidance.replan import Planner, Start
 from sff_jax._scenario.params import ErrorParams, ScenarioParams
 from sff_jax._scenario.relative_orbit import initial_state, target_state
 from sff_jax._scenario.scenario import Errors, Scenario
-from sff_jax._static_programming.iteration import IterationOptions
+from sff_jax._solve.solution import control_metrics
 
 MIN_REPLAN_STEPS = 2
 """The fewest control steps a re-plan may have left: six terminal conditions need at least six
@@ -164,22 +166,18 @@ def _plant_step(plant: Model, params: ScenarioParams, draws: Draws, errors: Erro
     return step
 
 
-def _flight(method, params, draws, errors, a_dist, X0, xs, commands, thrusts, ok,
+def _flight(method, params, a_dist, X0, states, commands, thrusts, ok,
             plan=(0, 0), replan=(0, 0), replans=0, updates=0) -> Flight:
-    plant_hill = xs
+    """The `Flight` of true Hill `states` (N+1, 6) under the delivered `thrusts` (N, 3)."""
     target = target_state(params)
-    dt = params.dt
+    effort, delta_v = control_metrics(thrusts, params.dt)
+    i32 = functools.partial(jnp.asarray, dtype=jnp.int32)
     return Flight(
         method=method, controls=thrusts, commands=commands, disturbance=a_dist,
-        initial_state=X0, states=plant_hill, target=target,
-        terminal_error=plant_hill[-1] - target,
-        delta_v=jnp.sum(jnp.linalg.norm(thrusts, axis=1)) * dt,
-        effort=jnp.sum(thrusts**2) * dt, replans=jnp.asarray(replans, jnp.int32),
-        plan_status=jnp.asarray(plan[0], jnp.int32),
-        plan_iterations=jnp.asarray(plan[1], jnp.int32),
-        replan_status=jnp.asarray(replan[0], jnp.int32),
-        replan_iterations=jnp.asarray(replan[1], jnp.int32),
-        updates=jnp.asarray(updates, jnp.int32), success=ok)
+        initial_state=X0, states=states, target=target, terminal_error=states[-1] - target,
+        delta_v=delta_v, effort=effort, replans=i32(replans), plan_status=i32(plan[0]),
+        plan_iterations=i32(plan[1]), replan_status=i32(replan[0]),
+        replan_iterations=i32(replan[1]), updates=i32(updates), success=ok)
 
 
 def fly_guided(params: ScenarioParams, solver, model: Model, errors: ErrorParams, key,
@@ -195,9 +193,7 @@ def fly_guided(params: ScenarioParams, solver, model: Model, errors: ErrorParams
     first = planner.plan(planner.guess(),
                          Start(k=jnp.asarray(0), x=model.initial_state(
                              estimate(X0, 0, draws, errors), dyn)), solver.options)
-    again = IterationOptions(max_iter=replan_iterations, pos_tol_km=solver.pos_tol_km,
-                             vel_tol_km_s=solver.vel_tol_km_s, rho_tol_pct=solver.rho_tol_pct,
-                             du_tol=solver.du_tol)
+    again = dataclasses.replace(solver.options, max_iter=replan_iterations)
     step = _plant_step(plant, params, draws, errors, a_dist)
     n_segments = -(-n // every)
 
@@ -238,7 +234,7 @@ def fly_guided(params: ScenarioParams, solver, model: Model, errors: ErrorParams
     hill, thrusts, commands = (a.reshape((-1,) + a.shape[2:])[:n]
                                for a in (hill, thrusts, commands))
     states = jnp.concatenate([X0[None], hill])
-    return _flight(solver.label, params, draws, errors, a_dist, X0, states, commands, thrusts,
+    return _flight(solver.label, params, a_dist, X0, states, commands, thrusts,
                    ok, plan=(first.status, first.iterations), replan=(worst, most),
                    replans=replans, updates=total)
 
@@ -272,7 +268,7 @@ def fly_feedback(params: ScenarioParams, controller, state0, model: Model,
     (_, _, ok), (hill, thrusts, commands) = jax.lax.scan(
         fly_step, (x0, state0, jnp.asarray(True)), jnp.arange(n))
     states = jnp.concatenate([X0[None], hill])
-    return _flight(method, params, draws, errors, a_dist, X0, states, commands, thrusts, ok)
+    return _flight(method, params, a_dist, X0, states, commands, thrusts, ok)
 
 
 def fly_lqr_nn(params: ScenarioParams, solver, model: Model, errors: ErrorParams,
@@ -299,7 +295,7 @@ def fly_lqr_nn(params: ScenarioParams, solver, model: Model, errors: ErrorParams
 
     run = _closed_loop(model, params, settings, PLANT_INTEGRATOR, X0=X0, sense=sense, act=act)
     thrusts = jax.vmap(lambda k, u: actuate(u, k, draws, errors))(jnp.arange(n), run.controls)
-    return _flight("lqr-nn", params, draws, errors, a_dist, X0, run.states, run.controls,
+    return _flight("lqr-nn", params, a_dist, X0, run.states, run.controls,
                    thrusts, run.success)
 
 

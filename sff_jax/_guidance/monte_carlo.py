@@ -20,7 +20,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from sff_jax._batch.sweep import _over_devices, write_parquet
+from sff_jax._batch.sweep import _over_devices, _undo_start, write_parquet
 from sff_jax._batch.sweep_dir import (
     METADATA,
     DirectoryLock,
@@ -57,7 +57,7 @@ UNITS = {"method": "", "run": "", "miss_km": "km", "miss_v_km_s": "km/s", "delta
 metadata."""
 
 
-def guide_solver(method: str, *, max_iter: int | None = None, model: str | None = None):
+def guide_solver(method: str, *, max_iter: int | None = None):
     """(solver, open_loop) for a `GUIDE_METHODS` name."""
     from sff_jax._solve.timed import METHODS
 
@@ -127,7 +127,7 @@ def batch_flights(method: str, scenario: Scenario, guidance: Guidance, *,
     """`jit(vmap(fly))` of `method` over run indices (int array (R,)): the runs' result arrays
     (`flight_arrays`), or with `columns=False` the batched `Flight`, over every local
     device."""
-    solver, open_loop = guide_solver(method, max_iter=max_iter, model=model)
+    solver, open_loop = guide_solver(method, max_iter=max_iter)
     if open_loop:
         guidance = dataclasses.replace(guidance, open_loop=True)
     params = scenario.params()
@@ -258,11 +258,7 @@ def run_guide(scenario: Scenario, out_dir: str, *, methods=("mpsp",), runs: int 
     except BaseException:
         if created and written == 0 and not chunk_files(out_dir):
             lock.release()
-            for path in (meta_path, partial_path(meta_path)):
-                with contextlib.suppress(FileNotFoundError):
-                    os.remove(path)
-            with contextlib.suppress(OSError):
-                os.rmdir(out_dir)
+            _undo_start(out_dir, created)
         raise
     finally:
         lock.release()
