@@ -91,6 +91,12 @@ KEY_TEXT = {
                            {"exclusiveMinimum": 0}),
     "limits.norm": ("string", "`\"box\"`: |u_i| ≤ u_max on each Hill axis; `\"ball\"`: "
                     "|u| ≤ u_max", "one of the two", {}),
+    "objective.cost": ("string", "what MPSP and G-MPSP minimise: `\"energy\"`, ½Σ r·Δt|U_k|²; "
+                       "`\"fuel\"`, the Δv Σ Δt|U_k| ([fuel](fuel.md))", "one of the two", {}),
+    "objective.norm": ("string", "the fuel cost's norm: `\"ball\"`, |U|₂ (one steerable "
+                       "thruster); `\"box\"`, |U|₁ (a thruster pair per Hill axis); default the "
+                       "`[limits]` norm, else `\"ball\"`", "one of the two; the limit's if "
+                       "both are given", {}),
     **{f"errors.{key}": ("number", f"{what} ([guidance](guidance.md#error-models))", "≥ 0",
                          {"minimum": 0})
        for key, what in _error_keys().items()},
@@ -116,6 +122,7 @@ def _sections():
         ("plant", keys((), t._PLANT_OPTIONAL)),
         ("limits", keys(t._LIMITS_KEYS, t._LIMITS_OPTIONAL)),
         ("errors", keys((), tuple(t.ERROR_KEYS))),
+        ("objective", keys((), t._OBJECTIVE_OPTIONAL)),
     ]
 
 
@@ -144,6 +151,8 @@ def _default(path: str):
         return fields[field].default
     if path == "limits.norm":
         return {f.name: f for f in dataclasses.fields(Limits)}["norm"].default
+    if path == "objective.cost":
+        return "energy"
     if path.startswith("errors."):
         return 0.0
     return None
@@ -208,6 +217,8 @@ def key_table() -> str:
             title += " (optional section: the errors a guided flight is flown under)"
         elif section == "limits":
             title += " (optional section; `u_max_km_s2` required in it)"
+        elif section == "objective":
+            title += " (optional section: energy by default)"
         out += [f"### {title}", "", "| key | meaning | unit | required / default | rule | "
                 "sweep axis | gradient key |", "|---|---|---|---|---|---|---|"]
         for r in rows:
@@ -233,6 +244,10 @@ def _schema_property(r: dict) -> dict:
         from sff_jax._scenario.scenario import LIMIT_NORMS
 
         prop["enum"] = list(LIMIT_NORMS)
+    if r["path"] in ("objective.cost", "objective.norm"):
+        from sff_jax._scenario.scenario import OBJECTIVE_COSTS, OBJECTIVE_NORMS
+
+        prop["enum"] = list(OBJECTIVE_COSTS if r["path"].endswith("cost") else OBJECTIVE_NORMS)
     prop.update(r["schema"])
     if r["default"] is not None:
         prop["default"] = r["default"]
@@ -255,7 +270,8 @@ def scenario_schema() -> dict:
         "type": "object", "additionalProperties": False, "required": ["initial", "final"],
         "properties": {"initial": section("deputy.initial"), "final": section("deputy.final")}}
     properties = {**top}
-    for name in ("chief", "deputy", "transfer", "model", "weights", "plant", "limits", "errors"):
+    for name in ("chief", "deputy", "transfer", "model", "weights", "plant", "limits", "errors",
+                 "objective"):
         properties[name] = sections[name]
     return {
         "$schema": "https://json-schema.org/draft/2020-12/schema",

@@ -79,6 +79,8 @@ from sff_jax._scenario.scenario import ERROR_KEYS as ERROR_KEYS
 from sff_jax._scenario.scenario import ChiefElements as ChiefElements
 from sff_jax._scenario.scenario import Errors as Errors
 from sff_jax._scenario.scenario import Limits as Limits
+from sff_jax._scenario.scenario import Objective as Objective
+from sff_jax._scenario.params import ObjectiveParams as ObjectiveParams
 from sff_jax._scenario.scenario import PlantOverride as PlantOverride
 from sff_jax._scenario.scenario import RelativeOrbit as RelativeOrbit
 from sff_jax._scenario.scenario import Scenario as Scenario
@@ -109,7 +111,8 @@ __all__ = [
     "DiscreteMap", "simulate", "simulate_feedback", "simulate_controller", "propagate",
     "Trajectory", "truth_initial_state", "truth_to_hill",
     # scenarios
-    "Scenario", "ChiefElements", "RelativeOrbit", "PlantOverride", "Limits", "ScenarioError",
+    "Scenario", "ChiefElements", "RelativeOrbit", "PlantOverride", "Limits", "Objective",
+    "ObjectiveParams", "ScenarioError",
     "ScenarioParams", "DynamicsParams", "RelativeOrbitParams", "ControlLimits", "PRESETS",
     "get_scenario", "load_scenario", "scenario_from_mapping", "scenario_to_toml", "SCENARIO_KEYS",
     "params_with", "initial_state", "target_state", "relative_orbit_state",

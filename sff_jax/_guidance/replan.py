@@ -27,6 +27,7 @@ from sff_jax._static_programming.batch_last import (
     map_last,
     update_last,
 )
+from sff_jax._static_programming.fuel import update_rule
 from sff_jax._static_programming.gmpsp import (
     _sensitivities,
     _solver_chiefs,
@@ -166,6 +167,6 @@ class Planner(eqx.Module):
         # of the remaining problem; the frozen controls are put back afterwards.
         free = _free(U, start.k)
         result = iterations(jnp.where(free, U, 0.0), start, self.chiefs, p.dynamics, p.dt,
-                            p.dt * p.r_weight, target_state(p), p.limits)
+                            p.dt * p.r_weight, target_state(p), update_rule(p))
         return eqx.tree_at(lambda r: r.controls, result,
                            jnp.where(free, result.controls, U))

@@ -77,6 +77,24 @@ class ControlLimits(eqx.Module):
         return project_onto_limits(u, self.u_max, self.norm, axis=-1)
 
 
+class ObjectiveParams(eqx.Module):
+    """What a solve minimises (`[objective]`, `sff_jax.Objective`): `cost` "energy" or
+    "fuel", and the fuel cost's `norm` ("ball" or "box"). Static: one objective per compiled
+    program."""
+
+    cost: str = eqx.field(static=True, default="energy")
+    norm: str = eqx.field(static=True, default="ball")
+
+    def __check_init__(self):
+        if self.cost not in ("energy", "fuel") or self.norm not in ("ball", "box"):
+            raise ValueError(f"objective cost = {self.cost!r}, norm = {self.norm!r}: cost "
+                             "'energy' or 'fuel', norm 'ball' or 'box'")
+
+    @property
+    def fuel(self) -> bool:
+        return self.cost == "fuel"
+
+
 SATURATION_RTOL = 1e-9
 """A control counts as on its limit (active) when |u_i| (box) or |u| (ball) ≥ u_max·(1 − this)."""
 
@@ -144,6 +162,8 @@ class ScenarioParams(eqx.Module):
     """Number of control steps N = t_f/Δt."""
     limits: ControlLimits | None = None
     """The control limit (`None`: unbounded controls)."""
+    objective: ObjectiveParams = ObjectiveParams()
+    """What the iterative solvers minimise (energy by default)."""
 
     @property
     def tf(self) -> Scalar:

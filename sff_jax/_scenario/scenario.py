@@ -24,6 +24,7 @@ if TYPE_CHECKING:
         ControlLimits,
         DynamicsParams,
         ErrorParams,
+        ObjectiveParams,
         RelativeOrbitParams,
         ScenarioParams,
     )
@@ -146,6 +147,51 @@ class Limits:
         return ControlLimits(u_max=_f64(self.u_max_km_s2), norm=self.norm)
 
 
+OBJECTIVE_COSTS = ("energy", "fuel")
+"""`[objective] cost`: "energy", ½Σ_k r·Δt|U_k|² (the thesis' cost), or "fuel", the Δv
+Σ_k Δt|U_k|_n (docs/fuel.md)."""
+OBJECTIVE_NORMS = ("ball", "box")
+"""`[objective] norm` of the fuel cost: "ball", |U|₂ (one steerable thruster), or "box",
+|U|₁ = Σ_i |U_i| (a thruster pair per Hill axis)."""
+
+
+@dataclass(frozen=True)
+class Objective:
+    """The `[objective]` section: what MPSP and G-MPSP minimise. `cost = "energy"` (default,
+    the thesis' ½Σ r·Δt|U_k|²) or `"fuel"` (the Δv Σ Δt|U_k|_n, docs/fuel.md); `norm` of the
+    fuel cost, `"ball"` (one steerable thruster, |U|₂) or `"box"` (a thruster pair per Hill
+    axis, |U|₁); default the `[limits]` norm, else `"ball"`."""
+
+    cost: str = "energy"
+    norm: str | None = None
+
+    def check(self, limits: Limits | None = None) -> None:
+        """Raise `ScenarioError` on an unknown cost or norm, or a fuel norm other than the
+        limit's (one thruster model for both)."""
+        if self.cost not in OBJECTIVE_COSTS:
+            raise ScenarioError(f"objective.cost = {self.cost!r}: choose one of "
+                                f"{', '.join(repr(c) for c in OBJECTIVE_COSTS)}")
+        if self.norm is not None and self.norm not in OBJECTIVE_NORMS:
+            raise ScenarioError(f"objective.norm = {self.norm!r}: choose one of "
+                                f"{', '.join(repr(n) for n in OBJECTIVE_NORMS)}")
+        if (self.cost == "fuel" and limits is not None and self.norm is not None
+                and self.norm != limits.norm):
+            raise ScenarioError(f"objective.norm = {self.norm!r} with limits.norm = "
+                                f"{limits.norm!r}: the fuel cost and the thrust limit describe "
+                                "the same thrusters, so they take the same norm")
+
+    def fuel_norm(self, limits: Limits | None = None) -> str:
+        """The fuel cost's norm: `norm`, else the limit's, else "ball"."""
+        if self.norm is not None:
+            return self.norm
+        return "ball" if limits is None else limits.norm
+
+    def params(self, limits: Limits | None = None) -> ObjectiveParams:
+        from sff_jax._scenario.params import ObjectiveParams
+
+        return ObjectiveParams(cost=self.cost, norm=self.fuel_norm(limits))
+
+
 ERROR_KEYS = {
     "nav_r_km": "1σ navigation error of each Hill position component at each guidance "
                 "instant (white), km",
@@ -229,6 +275,7 @@ class Scenario:
     allow_subsurface_perigee: bool = False
     limits: Limits | None = None
     errors: Errors | None = None
+    objective: Objective = Objective()
     name: str = "custom"
     notes: str = ""
 
@@ -278,6 +325,10 @@ class Scenario:
             self.limits.check()
         if self.errors is not None and not isinstance(self.errors, Errors):
             raise ScenarioError(f"errors = {self.errors!r}: must be an [errors] section")
+        if not isinstance(self.objective, Objective):
+            raise ScenarioError(f"objective = {self.objective!r}: must be an [objective] "
+                                "section (sff_jax.Objective)")
+        self.objective.check(self.limits)
 
     def _check_perigee(self, prefix: str, chief: ChiefElements) -> None:
         if chief.perigee_km < R_EARTH_KM and not self.allow_subsurface_perigee:
@@ -333,7 +384,8 @@ class Scenario:
                               initial=self.initial.params(), final=self.final.params(),
                               dt=_f64(self.dt_s), q_weight=_f64(self.q_weight),
                               r_weight=_f64(self.r_weight), n_steps=self.n_steps,
-                              limits=None if self.limits is None else self.limits.params())
+                              limits=None if self.limits is None else self.limits.params(),
+                              objective=self.objective.params(self.limits))
 
     def replace(self, **changes) -> Scenario:
         """A copy with fields changed, validated again."""
@@ -359,4 +411,7 @@ class Scenario:
             out["limits"] = dataclasses.asdict(self.limits)
         if self.errors is not None:
             out["errors"] = dataclasses.asdict(self.errors)
+        if self.objective != Objective():
+            out["objective"] = {"cost": self.objective.cost,
+                                "norm": self.objective.fuel_norm(self.limits)}
         return out

@@ -10,6 +10,7 @@ from sff_jax._scenario.scenario import (
     ChiefElements,
     Errors,
     Limits,
+    Objective,
     PlantOverride,
     RelativeOrbit,
     Scenario,
@@ -25,8 +26,9 @@ _WEIGHTS_OPTIONAL = ("q", "r")
 _PLANT_OPTIONAL = ("a_km", "e", "j2")
 _LIMITS_KEYS = ("u_max_km_s2",)
 _LIMITS_OPTIONAL = ("norm",)
+_OBJECTIVE_OPTIONAL = ("cost", "norm")
 _TOP_LEVEL = ("chief", "deputy", "transfer", "model", "weights", "plant", "limits", "errors",
-              "name", "notes")
+              "objective", "name", "notes")
 
 
 def _table(doc: dict, key: str, path: str, required: bool = True) -> dict:
@@ -91,6 +93,14 @@ def scenario_from_mapping(doc: dict, name: str = "custom") -> Scenario:
         errors_table = _table(doc, "errors", "errors")
         _keys(errors_table, "errors", (), tuple(ERROR_KEYS))
         errors = Errors(**errors_table)
+    objective = Objective()
+    if "objective" in doc:
+        objective_table = _table(doc, "objective", "objective")
+        _keys(objective_table, "objective", (), _OBJECTIVE_OPTIONAL)
+        for key, value in objective_table.items():
+            if not isinstance(value, str):
+                raise ScenarioError(f"objective.{key} = {value!r}: must be a string")
+        objective = Objective(**objective_table)
     for key in ("name", "notes"):
         if key in doc and not isinstance(doc[key], str):
             raise ScenarioError(f"{key} = {doc[key]!r}: must be a string")
@@ -103,7 +113,7 @@ def scenario_from_mapping(doc: dict, name: str = "custom") -> Scenario:
         mu_km3_s2=model.get("mu_km3_s2", defaults["mu_km3_s2"].default),
         q_weight=weights.get("q", defaults["q_weight"].default),
         r_weight=weights.get("r", defaults["r_weight"].default),
-        plant=plant, limits=limits, errors=errors,
+        plant=plant, limits=limits, errors=errors, objective=objective,
         allow_subsurface_perigee=chief.get("allow_subsurface_perigee", False),
         name=doc.get("name", name), notes=doc.get("notes", ""),
     )
@@ -174,4 +184,8 @@ def scenario_to_toml(scenario: Scenario) -> str:
     if s.errors is not None:
         lines += ["", "[errors]"]
         lines += [f"{key} = {_toml_value(getattr(s.errors, key))}" for key in ERROR_KEYS]
+    if s.objective != Objective():
+        lines += ["", "[objective]", f"cost = {_toml_value(s.objective.cost)}"]
+        if s.objective.norm is not None:
+            lines.append(f"norm = {_toml_value(s.objective.norm)}")
     return "\n".join(lines) + "\n"

@@ -107,6 +107,8 @@ class IpoptResult:
     controls: np.ndarray
     states: np.ndarray
     effort: float
+    delta_v: float
+    """Σ_k Δt|U_k| in the problem's fuel norm (the ball's for an energy problem), km/s."""
     status: str
     iterations: int
     build_s: float
@@ -122,12 +124,20 @@ class IpoptTransfer:
     """The CasADi `nlpsol` plugin that solves it."""
 
     def __init__(self, model: str, n_steps: int, dt: float, mu: float, j2: float,
-                 r_e: float = 6378.137, tol: float = 1e-12, norm: str | None = None):
+                 r_e: float = 6378.137, tol: float = 1e-12, norm: str | None = None,
+                 cost: str = "energy", fuel_norm: str = "ball"):
         if model not in IPOPT_MODELS:
             raise ValueError(f"the {self.nlp_solver} peer supports models "
                              f"{', '.join(IPOPT_MODELS)}")
         if norm not in (None, "box", "ball"):
             raise ValueError(f"norm = {norm!r}: None, 'box' or 'ball'")
+        if cost not in ("energy", "fuel") or fuel_norm not in ("box", "ball"):
+            raise ValueError(f"cost = {cost!r}, fuel_norm = {fuel_norm!r}: 'energy' or 'fuel', "
+                             "'ball' or 'box'")
+        if cost == "fuel" and self.nlp_solver != "ipopt":
+            raise ValueError(f"the fuel objective has no {self.nlp_solver} formulation: use "
+                             "the IPOPT peer")
+        self.cost, self.fuel_norm = cost, fuel_norm
         ca = _casadi()
         t0 = time.perf_counter()
         self.model, self.n_steps, self.dt, self.norm = model, n_steps, dt, norm
@@ -155,17 +165,23 @@ class IpoptTransfer:
         step = ca.Function("F", [x, u, c1, c2, c3, *extra],
                            [x + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)])
         self._X, self._V = self._shooting(ca, opti, step, extra)
-        opti.minimize(0.5 * dt * self._r * self._u_scale**2 * ca.sumsqr(self._V))
+        if cost == "energy":
+            opti.minimize(0.5 * dt * self._r * self._u_scale**2 * ca.sumsqr(self._V))
+        else:
+            opti.minimize(dt * self._u_scale * ca.sum2(ca.sum1(self._slack)))
         self._opti = opti
         self._choose_solver(opti, tol)
         self.build_s = time.perf_counter() - t0
 
     @classmethod
     def for_scenario(cls, scenario: Scenario, model: str = "kepler"):
-        """The problem of the scenario's shape (N, Δt, μ, J2 on or off, limit norm)."""
+        """The problem of the scenario's shape (N, Δt, μ, J2 on or off, limit norm,
+        objective)."""
         return cls(model, scenario.n_steps, scenario.dt_s, scenario.mu_km3_s2,
                    1.08263e-3 if scenario.j2 else 0.0,
-                   norm=None if scenario.limits is None else scenario.limits.norm)
+                   norm=None if scenario.limits is None else scenario.limits.norm,
+                   cost=scenario.objective.cost,
+                   fuel_norm=scenario.objective.fuel_norm(scenario.limits))
 
     def _status(self, stats) -> str:
         """The solver's return status (IPOPT's own strings, e.g. `Solve_Succeeded`)."""
@@ -176,7 +192,7 @@ class IpoptTransfer:
         constraints: two matrices and one mapped shooting function (IPOPT)."""
         n_steps, c = self.n_steps, self._chief
         X = opti.variable(6, n_steps + 1)
-        V = opti.variable(3, n_steps)  # U / u_scale
+        V = self._control_variables(ca, opti)
         args = [X[:, :-1], self._u_scale * V, c[:, 0::3], c[:, 1::3], c[:, 2::3]]
         if extra:
             args.append(ca.repmat(self._omega, 1, n_steps))
@@ -189,10 +205,36 @@ class IpoptTransfer:
             opti.subject_to(ca.sum1(V**2) <= 1.0)
         return X, V
 
+    def _control_variables(self, ca, opti):
+        """V = U/u_scale (3, N): a variable (energy), or for the fuel objective its smooth
+        slack reformulation: ball, S (1, N) with |V_k|² ≤ S_k², S ≥ 0, cost ΣS; box,
+        V = P − M with P, M ≥ 0, cost Σ(P + M) (`self._slack`)."""
+        n_steps = self.n_steps
+        if self.cost == "energy":
+            return opti.variable(3, n_steps)
+        if self.fuel_norm == "ball":
+            V = opti.variable(3, n_steps)
+            S = opti.variable(1, n_steps)
+            opti.subject_to(S >= 0)
+            opti.subject_to(ca.sum1(V**2) <= S**2)
+            self._slack, self._slack_parts = S, (S,)
+            return V
+        P, M = opti.variable(3, n_steps), opti.variable(3, n_steps)
+        opti.subject_to(ca.vec(P) >= 0)
+        opti.subject_to(ca.vec(M) >= 0)
+        self._slack, self._slack_parts = P + M, (P, M)
+        return P - M
+
     def _choose_solver(self, opti, tol):
+        # The fuel NLP is degenerate (every coasting step's slack sits on its bound, where the
+        # ball's |V|² ≤ S² has no gradient): IPOPT's default relaxation of the bounds by 1e-8
+        # then leaves Δv 1e-6 above the optimum after hundreds of iterations; unrelaxed
+        # (`bound_relax_factor` 0) with the adaptive barrier it meets it in about a hundred.
+        extra = {"max_iter": 200} if self.cost == "energy" else {
+            "max_iter": 3000, "mu_strategy": "adaptive", "bound_relax_factor": 0.0}
         opti.solver("ipopt", {"print_time": False},
                     {"print_level": 0, "tol": tol, "constr_viol_tol": 1e-12,
-                     "sb": "yes", "max_iter": 200})
+                     "sb": "yes", **extra})
 
     def solve(self, scenario: Scenario, controls0: np.ndarray | None = None, *,
               x0: np.ndarray | None = None, t0_s: float = 0.0) -> IpoptResult:
@@ -208,7 +250,19 @@ class IpoptTransfer:
         if norm != self.norm:
             raise ValueError(f"the scenario's limit norm {norm!r} differs from the one this "
                              f"problem was built for ({self.norm!r})")
+        if (scenario.objective.cost != self.cost
+                or scenario.objective.fuel_norm(scenario.limits) != self.fuel_norm):
+            raise ValueError("the scenario's objective differs from the one this problem was "
+                             "built for")
         scale = 1.0 if scenario.limits is None else float(scenario.limits.u_max_km_s2)
+        if self.cost == "fuel" and scenario.limits is None:
+            # The fuel NLP is scaled by the controls' size: the guess's peak, else a
+            # free-drift estimate |Δρ|/t_f² (IPOPT's barrier and bound push are absolute).
+            if controls0 is not None and np.max(np.abs(controls0)) > 0:
+                scale = float(np.max(np.abs(controls0)))
+            else:
+                scale = float(max(scenario.initial.rho_km, scenario.final.rho_km)
+                              / (scenario.n_steps * scenario.dt_s) ** 2)
         p = scenario.params()
         opti = self._opti
         times = skipped * self.dt + self.dt * np.arange(self.n_steps)
@@ -220,7 +274,15 @@ class IpoptTransfer:
         opti.set_value(self._omega, float(p.dynamics.mean_motion))
         opti.set_value(self._r, scenario.r_weight)
         opti.set_value(self._u_scale, scale)
-        opti.set_initial(self._V, 0 if controls0 is None else np.asarray(controls0).T / scale)
+        V0 = np.zeros((3, self.n_steps)) if controls0 is None else np.asarray(controls0).T / scale
+        if self.cost == "energy":
+            opti.set_initial(self._V, V0)
+        elif self.fuel_norm == "ball":
+            opti.set_initial(self._V, V0)
+            opti.set_initial(self._slack_parts[0], np.linalg.norm(V0, axis=0)[None] + 1e-3)
+        else:
+            opti.set_initial(self._slack_parts[0], np.maximum(V0, 0) + 1e-3)
+            opti.set_initial(self._slack_parts[1], np.maximum(-V0, 0) + 1e-3)
         opti.set_initial(self._X, np.tile(start[:, None], (1, self.n_steps + 1)))
         t0 = time.perf_counter()
         try:
@@ -233,6 +295,8 @@ class IpoptTransfer:
         U = scale * V
         solve_s = time.perf_counter() - t0
         return IpoptResult(controls=U, states=X, effort=float(np.sum(U**2) * self.dt),
+                           delta_v=float(self.dt * (np.abs(U).sum() if self.fuel_norm == "box"
+                                                    else np.linalg.norm(U, axis=1).sum())),
                            status=self._status(stats),
                            iterations=int(stats.get("iter_count", -1)), build_s=self.build_s,
                            solve_s=solve_s)

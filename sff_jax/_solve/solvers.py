@@ -20,6 +20,7 @@ import equinox as eqx
 import jax
 import jax.numpy as jnp
 
+from sff_jax._autodiff.fuel import fuel_solution
 from sff_jax._autodiff.implicit import AbstractAdjoint, ImplicitAdjoint, differentiable_run
 from sff_jax._common.status import Status
 from sff_jax._control.closed_loop import solve_fsdre, solve_lqr, solve_sdre
@@ -30,7 +31,7 @@ from sff_jax._control.sdc import sdc_form
 from sff_jax._control.sdre import DESIGNS, SDRETracker, sdre_tracker
 from sff_jax._dynamics.discrete import SCHEMES, DiscreteMap
 from sff_jax._dynamics.model import Model, default_plant, get_model, is_builtin
-from sff_jax._scenario.params import ScenarioParams
+from sff_jax._scenario.params import ObjectiveParams, ScenarioParams
 from sff_jax._scenario.relative_orbit import initial_state
 from sff_jax._scenario.scenario import Scenario
 from sff_jax._solve.solution import Solution, score, verify_solution
@@ -83,6 +84,12 @@ class AbstractIterativeSolver(AbstractSolver):
     """Relative max-norm change of the controls in the last update."""
     batch_last: bool = eqx.field(static=True, default=True)
     """Under `vmap`, run the batch-last kernels (built-in models); False: plain vmap."""
+    objective: str | None = eqx.field(static=True, default=None)
+    """What to minimise: "energy" (½Σ r·Δt|U_k|², the thesis' cost) or "fuel" (the Δv
+    Σ Δt|U_k|_n, docs/fuel.md); None: the scenario's `[objective]` (energy by default)."""
+    norm: str | None = eqx.field(static=True, default=None)
+    """The fuel cost's norm, "ball" (|U|₂) or "box" (|U|₁); None: the scenario's, else the
+    `[limits]` norm, else "ball"."""
     iterative: ClassVar[bool] = True
 
     def __check_init__(self):
@@ -91,6 +98,27 @@ class AbstractIterativeSolver(AbstractSolver):
         for name in ("pos_tol_km", "vel_tol_km_s", "rho_tol_pct", "du_tol"):
             if getattr(self, name) != getattr(self, name):
                 raise ValueError(f"{name} is NaN")
+        if self.objective not in (None, "energy", "fuel"):
+            raise ValueError(f"objective = {self.objective!r}: 'energy' or 'fuel'")
+        if self.norm not in (None, "ball", "box"):
+            raise ValueError(f"norm = {self.norm!r}: 'ball' or 'box'")
+
+    def with_objective(self, params: ScenarioParams) -> ScenarioParams:
+        """`params` with this solver's objective in place of the scenario's (where given)."""
+        if self.objective is None and self.norm is None:
+            return params
+        cost = params.objective.cost if self.objective is None else self.objective
+        if self.norm is not None:
+            norm = self.norm
+        elif self.objective is not None and params.objective.cost != "fuel":
+            norm = "ball" if params.limits is None else params.limits.norm
+        else:
+            norm = params.objective.norm
+        if cost == "fuel" and params.limits is not None and norm != params.limits.norm:
+            raise ValueError(f"objective.norm = {norm!r} with limits.norm = "
+                             f"{params.limits.norm!r}: the fuel cost and the thrust limit "
+                             "describe the same thrusters, so they take the same norm")
+        return eqx.tree_at(lambda p: p.objective, params, ObjectiveParams(cost, norm))
 
     @property
     def options(self) -> IterationOptions:
@@ -118,6 +146,7 @@ class AbstractIterativeSolver(AbstractSolver):
                 6, -1)
 
     def solve(self, params, model, *, guess, adjoint, verify):
+        params = self.with_objective(params)
         controls0 = None
         if not isinstance(guess, str):
             controls0 = jnp.asarray(guess, dtype=jnp.float64)
@@ -128,6 +157,8 @@ class AbstractIterativeSolver(AbstractSolver):
         elif guess not in GUESSES:
             raise ValueError(f"unknown guess {guess!r}: choose one of {', '.join(GUESSES)}, "
                              "or pass an (N, 3) control history")
+        if params.objective.fuel:
+            return fuel_solution(self, guess, adjoint, model, params, controls0, verify)
         U, states, status, iterations, history = differentiable_run(
             self, guess, adjoint, model, params, controls0)
         hill = jax.vmap(model.to_hill, in_axes=(0, None))(states, params.dynamics)
@@ -394,6 +425,12 @@ def solve(params: ScenarioParams | Scenario, solver: AbstractSolver, *,
         raise TypeError(f"adjoint must be ImplicitAdjoint() or UnrolledAdjoint(...), not "
                         f"{adjoint!r}")
     model = get_model(default_model_name(solver, params) if model is None else model)
+    if not solver.iterative and not isinstance(solver, IPOPT):
+        cost = (params.objective.cost if isinstance(params, Scenario | ScenarioParams)
+                else "energy")
+        if cost == "fuel":
+            raise ValueError(f"objective.cost = 'fuel': {solver.method} is a feedback law with "
+                             "no objective to choose; MPSP, GMPSP and IPOPT minimise the fuel")
     if isinstance(solver, IPOPT):
         if not isinstance(params, Scenario):
             raise TypeError(f"{type(solver).__name__}() runs on the host from the Scenario: "

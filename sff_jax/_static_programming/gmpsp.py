@@ -40,6 +40,7 @@ from sff_jax._scenario.params import ScenarioParams
 from sff_jax._scenario.relative_orbit import initial_state, target_state
 from sff_jax._solve.solution import Solution, score
 from sff_jax._static_programming import batch_last as _batch_last
+from sff_jax._static_programming.fuel import update_rule
 from sff_jax._static_programming.hill_kernel import hill_gmpsp_chunk_update
 from sff_jax._static_programming.iteration import (
     IterationOptions,
@@ -236,7 +237,7 @@ def gmpsp_run(params: ScenarioParams, model: Model, *, guess: str = "lqr", contr
             evaluate_with(chunk_rollout, jax.vmap(m.to_hill, in_axes=-1, out_axes=-1)), chunk,
             options, batched=batch_last, unrolled=unrolled)
         result = iterations(U0, x0, (fwd_chiefs, adj_chiefs), dyn, dt, r_k,
-                            target_state(params), params.limits)
+                            target_state(params), update_rule(params))
         return Run(controls=result.controls, model_states=result.model_states,
                    status=result.status, iterations=result.iterations, history=result.history)
 
@@ -258,7 +259,7 @@ def gmpsp_run(params: ScenarioParams, model: Model, *, guess: str = "lqr", contr
                    single_update, lambda *a: chunk_kernel(m, backward, *a)))
 
     def update(U, states, dY):
-        return batched(U, states, dY, adj_chiefs, dyn, dt, r_k, params.limits)
+        return batched(U, states, dY, adj_chiefs, dyn, dt, r_k, update_rule(params))
 
     result = iterate(U0, evaluate, update, target_state(params), dt, options,
                      unrolled=unrolled)

@@ -22,6 +22,7 @@ from sff_jax._common.status import Status
 from sff_jax._scenario.params import ControlLimits
 from sff_jax._scenario.relative_orbit import separation_error_pct
 from sff_jax._static_programming.bounds import bounded_update, warm_start
+from sff_jax._static_programming.fuel import FuelRule, fuel_update
 
 COND_LIMIT = 1e14
 """Condition number of A_λ beyond which the update is refused (status FAILED)."""
@@ -59,7 +60,12 @@ def closed_form_update(B: Float[Array, "N p m"], U: Float[Array, "N m"], dY: Flo
 
 def _controls(B, dY, r_k, b_acc, nu, cond, limits, U=None):
     """U = R⁻¹Bᵀν (unbounded), or the bounded subproblem from the better of ν and the
-    multiplier of the current controls `U` (`bounds.warm_start`); either layout."""
+    multiplier of the current controls `U` (`bounds.warm_start`), or with a `FuelRule` in
+    place of the limits the minimum-fuel update (`sff_jax._static_programming.fuel`); either
+    layout."""
+    if isinstance(limits, FuelRule):
+        U_new, infeasible = fuel_update(B, b_acc - dY, limits, U, nu / r_k)
+        return U_new, cond, infeasible
     if limits is None:
         U_new = jnp.einsum("kpm...,p...->km...", B, nu) / r_k
         return U_new, cond, jnp.zeros(cond.shape, dtype=bool)

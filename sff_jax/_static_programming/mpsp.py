@@ -23,6 +23,7 @@ from sff_jax._static_programming.batch_last import (
     batched_iterations,
     batched_linear_feedback_rollout,
 )
+from sff_jax._static_programming.fuel import update_rule
 from sff_jax._static_programming.iteration import IterationOptions, closed_form_update
 
 GUESSES = ("lqr", "zero")
@@ -128,7 +129,7 @@ def mpsp_run(params: ScenarioParams, model: Model, *, scheme: str = "rk4", guess
     iterations = batched_iterations(fmap, single_update, options, batched=batch_last,
                                     unrolled=unrolled)
     result = iterations(U0, x0, chiefs, dyn, params.dt, params.dt * params.r_weight,
-                        target_state(params), params.limits)
+                        target_state(params), update_rule(params))
     states = result.model_states
     if isinstance(states, tuple):  # the fused Euler kernel carries none
         states = fmap.rollout(x0, result.controls, dyn, params.dt, chiefs)
