@@ -20,6 +20,7 @@ nav:
       - LQR + NN: methods/lqr-nn.md
       - Control limits: methods/limits.md
   - Guidance under errors: guidance.md
+  - Minimum-fuel transfers: fuel.md
   - Gradients: gradients.md
   - Scenario file: scenario-file.md
   - Sweeps and results: sweeps.md

@@ -68,6 +68,7 @@ from sff_jax._scenario.keys import params_with as params_with
 from sff_jax._scenario.params import ControlLimits as ControlLimits
 from sff_jax._scenario.params import DynamicsParams as DynamicsParams
 from sff_jax._scenario.params import ErrorParams as ErrorParams
+from sff_jax._scenario.params import ObjectiveParams as ObjectiveParams
 from sff_jax._scenario.params import RelativeOrbitParams as RelativeOrbitParams
 from sff_jax._scenario.params import ScenarioParams as ScenarioParams
 from sff_jax._scenario.presets import PRESETS as PRESETS
@@ -80,7 +81,6 @@ from sff_jax._scenario.scenario import ChiefElements as ChiefElements
 from sff_jax._scenario.scenario import Errors as Errors
 from sff_jax._scenario.scenario import Limits as Limits
 from sff_jax._scenario.scenario import Objective as Objective
-from sff_jax._scenario.params import ObjectiveParams as ObjectiveParams
 from sff_jax._scenario.scenario import PlantOverride as PlantOverride
 from sff_jax._scenario.scenario import RelativeOrbit as RelativeOrbit
 from sff_jax._scenario.scenario import Scenario as Scenario

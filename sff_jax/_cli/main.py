@@ -106,6 +106,13 @@ def _add_scenario_args(parser: argparse.ArgumentParser) -> None:
                        help=f"preset name (default {DEFAULT_SCENARIO}; see `sff-jax scenarios`)")
     group.add_argument("--scenario-file", metavar="FILE.toml",
                        help="scenario file (docs/scenario-file.md)")
+    parser.add_argument("--objective", choices=("energy", "fuel"), default=None,
+                        help="what MPSP, G-MPSP and IPOPT minimise (the scenario's "
+                        "[objective] cost; default energy): fuel is the delta-v "
+                        "(docs/fuel.md)")
+    parser.add_argument("--norm", choices=("ball", "box"), default=None,
+                        help="the fuel cost's norm: ball, one steerable thruster; box, a "
+                        "thruster pair per Hill axis (default: the [limits] norm, else ball)")
 
 
 def _add_solver_args(parser: argparse.ArgumentParser,
@@ -140,6 +147,32 @@ def _add_controller_args(parser: argparse.ArgumentParser) -> None:
 
 
 def _scenario_from_args(args) -> Scenario:
+    scenario = _read_scenario(args)
+    cost, norm = getattr(args, "objective", None), getattr(args, "norm", None)
+    if cost is None and norm is None:
+        return scenario
+    from sff_jax._scenario.scenario import Objective
+
+    if norm is not None and (cost or scenario.objective.cost) != "fuel":
+        raise UsageError("--norm is the fuel cost's norm: give it with --objective fuel")
+    objective = Objective(cost or scenario.objective.cost,
+                          norm if norm is not None else scenario.objective.norm)
+    return scenario.replace(objective=objective)
+
+
+def check_objective(method: str, scenario: Scenario) -> None:
+    """Refuse (exit 2, naming the key) a fuel objective for a method that has none."""
+    if scenario.objective.cost == "fuel" and method not in FUEL_METHODS:
+        raise UsageError(f"objective.cost = 'fuel': {method} is a feedback law with no "
+                         f"objective to choose; the fuel is minimised by "
+                         f"{', '.join(FUEL_METHODS)}")
+
+
+FUEL_METHODS = ("mpsp", "gmpsp", "ipopt")
+"""The methods that take `[objective] cost = "fuel"`."""
+
+
+def _read_scenario(args) -> Scenario:
     if args.scenario_file is not None:
         if not args.scenario_file.strip():
             raise UsageError("--scenario-file is empty (an unset shell variable?): give a "
@@ -277,6 +310,7 @@ def _cmd_solve(args) -> int:
     from sff_jax._solve.timed import METHODS, PEERS, default_model, history_rows, solve_timed
 
     scenario = _scenario_from_args(args)
+    check_objective(args.method, scenario)
     spec = METHODS[args.method]
     model = args.model or default_model(args.method, scenario)
     options = {"model": model}
@@ -385,6 +419,7 @@ def _cmd_compare(args) -> int:
             raise UsageError(f"--methods: unknown method {m!r} (choose from "
                              f"{', '.join(METHODS)})")
         check_solve_fits(m, scenario.n_steps)
+        check_objective(m, scenario)
     if peers := [m for m in methods if m in PEERS]:
         try:
             import casadi  # noqa: F401
@@ -398,7 +433,8 @@ def _cmd_compare(args) -> int:
         with SolvePhases(f"{m} on {scenario.name}", enabled=not args.quiet) as phases:
             timed = solve_timed(scenario, m, on_phase=phases.phase)
         sol = timed.solution
-        rows.append({
+        fuel = _fuel_row(scenario, m, sol, args.quiet) if scenario.objective.cost == "fuel" else {}
+        rows.append({**fuel,
             "method": m, "model": default_model(m, scenario),
             "status": Status(int(sol.status)).label, "iterations": int(sol.iterations),
             "effort": float(sol.effort), "delta_v": float(sol.delta_v),
@@ -415,6 +451,17 @@ def _cmd_compare(args) -> int:
         _print_json({"scenario": scenario.name, "results": rows})
         return code
     print(f"scenario {scenario.name!r}: every terminal error re-simulated on the truth plant")
+    if scenario.objective.cost == "fuel":
+        norm = scenario.objective.fuel_norm(scenario.limits)
+        print(f"fuel objective ({norm} norm): delta-v against the same method's energy optimum")
+        print(f"{'method':<7} {'model':<7} {'status':<10} {'it':>3} {'fuel dv [km/s]':>15} "
+              f"{'energy dv':>12} {'saving':>7} {'|dr_f| [km]':>11} {'solve [s]':>9}")
+        for r in rows:
+            print(f"{r['method']:<7} {r['model']:<7} {r['status']:<10} {r['iterations']:>3} "
+                  f"{r['fuel_delta_v']:>15.9e} {r['energy_delta_v']:>12.6e} "
+                  f"{r['saving_pct']:>6.1f}% {r['terminal_position_error']:>11.3e} "
+                  f"{r['wall_s']:>9.3f}")
+        return code
     print(f"{'method':<7} {'model':<7} {'status':<10} {'it':>3} {'effort [km2/s3]':>17} "
           f"{'rel. to first':>13} {'dv [km/s]':>10} {'|dr_f| [km]':>11} {'solve [s]':>9}")
     for r in rows:
@@ -422,6 +469,29 @@ def _cmd_compare(args) -> int:
               f"{r['effort']:>17.10e} {r['effort_rel_to_first']:>13.2e} {r['delta_v']:>10.6f} "
               f"{r['terminal_position_error']:>11.3e} {r['wall_s']:>9.3f}")
     return code
+
+
+def _fuel_row(scenario, method, sol, quiet) -> dict:
+    """A fuel solve's Δv in its norm, the same method's energy optimum's and the saving."""
+    import numpy as np
+
+    from sff_jax._runtime.progress import SolvePhases
+    from sff_jax._scenario.scenario import Objective
+    from sff_jax._solve.timed import solve_timed
+
+    norm = scenario.objective.fuel_norm(scenario.limits)
+
+    def dv(controls):
+        U = np.asarray(controls)
+        size = np.abs(U).sum(axis=1) if norm == "box" else np.linalg.norm(U, axis=1)
+        return float(size.sum() * scenario.dt_s)
+
+    energy_scenario = scenario.replace(objective=Objective())
+    with SolvePhases(f"{method} energy optimum", enabled=not quiet) as phases:
+        energy = solve_timed(energy_scenario, method, on_phase=phases.phase).solution
+    fuel, ref = dv(sol.controls), dv(energy.controls)
+    return {"fuel_delta_v": fuel, "energy_delta_v": ref,
+            "saving_pct": 100.0 * (1.0 - fuel / ref) if ref > 0 else float("nan")}
 
 
 def _wait_for_every_process() -> bool:

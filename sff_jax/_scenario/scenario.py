@@ -187,8 +187,12 @@ class Objective:
         return "ball" if limits is None else limits.norm
 
     def params(self, limits: Limits | None = None) -> ObjectiveParams:
+        """The static `ObjectiveParams` (the energy objective's is always the default one, so
+        energy scenarios share one pytree structure whatever their limits)."""
         from sff_jax._scenario.params import ObjectiveParams
 
+        if self.cost == "energy":
+            return ObjectiveParams()
         return ObjectiveParams(cost=self.cost, norm=self.fuel_norm(limits))
 
 

@@ -303,8 +303,19 @@ class IpoptTransfer:
 
 
 def solve_ipopt(scenario: Scenario, model: str = "kepler") -> IpoptResult:
-    """Build and solve the scenario's discretised problem with IPOPT (`IpoptTransfer`)."""
-    return IpoptTransfer.for_scenario(scenario, model).solve(scenario)
+    """Build and solve the scenario's discretised problem with IPOPT (`IpoptTransfer`). A fuel
+    problem starts from IPOPT's energy optimum (as a CasADi user would start it; both
+    solves are counted in `solve_s` and `iterations`)."""
+    if scenario.objective.cost != "fuel":
+        return IpoptTransfer.for_scenario(scenario, model).solve(scenario)
+    from sff_jax._scenario.scenario import Objective
+
+    energy_scenario = scenario.replace(objective=Objective())
+    energy = IpoptTransfer.for_scenario(energy_scenario, model).solve(energy_scenario)
+    fuel = IpoptTransfer.for_scenario(scenario, model).solve(scenario, energy.controls)
+    return dataclasses.replace(fuel, solve_s=fuel.solve_s + energy.solve_s,
+                               iterations=fuel.iterations + energy.iterations,
+                               build_s=fuel.build_s + energy.build_s)
 
 
 class FatropTransfer(IpoptTransfer):
