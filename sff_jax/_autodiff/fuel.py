@@ -97,8 +97,8 @@ def fuel_solution(solver, guess, adjoint, model, params, controls0, verify):
 
     value = fuel_metric(U, fixed_params.dt, params.objective.norm)
     L = lagrangian(model, params)
-    ok = jnp.where(run.status == Status.CONVERGED, 1.0, jnp.nan)
-    fuel = value + ok * (L - jax.lax.stop_gradient(L))
+    fuel = jnp.where(run.status == Status.CONVERGED, value + (L - jax.lax.stop_gradient(L)),
+                     _nan_derivative(value, L))
     info = dict(solution.info, fuel_km_s=fuel)
     solution = jax.tree.map(
         lambda a: _nan_derivative(a, L) if jnp.issubdtype(jnp.result_type(a), jnp.floating)

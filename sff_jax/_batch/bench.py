@@ -31,7 +31,7 @@ from sff_jax._common.status import Status
 from sff_jax._runtime.compile_cache import compilation_cache_off
 from sff_jax._runtime.environment import environment
 from sff_jax._scenario.presets import get_scenario
-from sff_jax._scenario.scenario import ChiefElements, Limits, Scenario
+from sff_jax._scenario.scenario import ChiefElements, Limits, Objective, Scenario
 from sff_jax._solve.solvers import solve
 from sff_jax._solve.timed import METHODS, PEERS
 
@@ -42,17 +42,25 @@ PEER_MAX_BATCH = 64
 
 
 def bench_scenarios(n_steps: int, batch: int, limits: str | None = None,
-                    limit_fraction: float = 0.8) -> list[Scenario]:
+                    limit_fraction: float = 0.8, objective: Objective | None = None
+                    ) -> list[Scenario]:
     """The benchmark batch: thesis-mpsp-ecc, t_f = N s, e spread over [0.05, 0.3]. With
     `limits` ("box" or "ball"), each scenario gets a `[limits]` section with u_max at
-    `limit_fraction` of its unbounded MPSP-RK4 optimum's peak (in that norm), so the bound is
-    active on every scenario."""
+    `limit_fraction` of its unbounded MPSP-RK4 energy optimum's peak (in that norm), so the
+    bound is active on every scenario. `objective`: each scenario's `[objective]` (default
+    energy)."""
     base = get_scenario("thesis-mpsp-ecc").replace(tf_s=float(n_steps), dt_s=1.0)
     eccs = np.linspace(0.05, 0.3, batch) if batch > 1 else [base.chief.e]
     out = [base.replace(chief=ChiefElements(12000.0, float(e), 0.0, 0.0, 0.0, 10.0))
            for e in eccs]
-    if limits is None:
-        return out
+    if limits is not None:
+        out = _limited(out, n_steps, batch, limits, limit_fraction)
+    if objective is not None:
+        out = [s.replace(objective=objective) for s in out]
+    return out
+
+
+def _limited(out, n_steps, batch, limits, limit_fraction):
     params, wrap = _batch_call(out)
     free = jax.jit(wrap(_function("mpsp", "kepler")))(params)
     U = np.asarray(free.controls).reshape(batch, n_steps, 3)
@@ -93,12 +101,13 @@ def _spread(runs):
 
 def bench_one(method: str, batch: int, n_steps: int, *, repeats: int = 3, model: str = "kepler",
               k1: int = 2, k2: int = 12, limits: str | None = None,
-              limit_fraction: float = 0.8) -> dict | None:
+              limit_fraction: float = 0.8, objective: Objective | None = None) -> dict | None:
     """One result row (see the module docstring); None where the method is skipped.
-    `limits`, `limit_fraction`: see `bench_scenarios`."""
-    scenarios = bench_scenarios(n_steps, batch, limits, limit_fraction)
+    `limits`, `limit_fraction`, `objective`: see `bench_scenarios`."""
+    scenarios = bench_scenarios(n_steps, batch, limits, limit_fraction, objective)
+    cost = "energy" if objective is None else objective.cost
     row = {"method": method, "batch": batch, "N": n_steps, "model": model, "limits": limits,
-           "limit_fraction": limit_fraction if limits else None}
+           "limit_fraction": limit_fraction if limits else None, "objective": cost}
     if method in PEERS:
         return _bench_peer(row, scenarios, repeats, model)
     params, wrap = _batch_call(scenarios)
@@ -126,6 +135,8 @@ def bench_one(method: str, batch: int, n_steps: int, *, repeats: int = 3, model:
                solve_s_max=spread["max"])
     sol = jax.block_until_ready(jax.jit(wrap(_function(method, model, verify=True)))(params))
     err = np.asarray(sol.terminal_error).reshape(batch, -1)
+    if cost == "fuel":
+        row["fuel_delta_v"] = float(np.mean(np.asarray(sol.info["fuel_km_s"])))
     row.update(iterations=int(np.max(np.asarray(sol.iterations))),
                effort=float(np.mean(np.asarray(sol.effort))),
                terminal_position_error_max=float(np.max(np.linalg.norm(err[:, 0::2], axis=1))),
@@ -158,13 +169,21 @@ def _bench_peer(row, scenarios, repeats, model):
     transfer = FatropTransfer if row["method"] == "fatrop" else IpoptTransfer
     s0 = scenarios[0]
     ipopt_model = model if model in IPOPT_MODELS else "kepler"
+    if row["objective"] == "fuel" and transfer is FatropTransfer:
+        return None
+    starts = [None] * len(scenarios)
+    if row["objective"] == "fuel":
+        # Each fuel solve starts from IPOPT's energy optimum (not timed: generous to IPOPT).
+        energy = [s.replace(objective=Objective()) for s in scenarios]
+        energy_problem = IpoptTransfer.for_scenario(energy[0], ipopt_model)
+        starts = [energy_problem.solve(s).controls for s in energy]
     t0 = time.perf_counter()
     problem = transfer.for_scenario(s0, ipopt_model)
-    problem.solve(s0)  # CasADi builds its function objects on first use
+    problem.solve(s0, starts[0])  # CasADi builds its function objects on first use
     first = time.perf_counter() - t0
     totals, results = [], []
     for _ in range(max(repeats, 1)):
-        results = [problem.solve(s) for s in scenarios]
+        results = [problem.solve(s, u0) for s, u0 in zip(scenarios, starts, strict=True)]
         totals.append(sum(r.solve_s for r in results))
     spread = _spread(totals)
     row.update(model=ipopt_model, devices=1, iteration_s_median=None, compile_s=first,
@@ -172,6 +191,8 @@ def _bench_peer(row, scenarios, repeats, model):
                solve_s_max=spread["max"], iterations=max(r.iterations for r in results),
                effort=float(np.mean([r.effort for r in results])), terminal_position_error_max=None,
                converged=sum(r.status == "Solve_Succeeded" for r in results))
+    if row["objective"] == "fuel":
+        row["fuel_delta_v"] = float(np.mean([r.delta_v for r in results]))
     return row
 
 
@@ -206,9 +227,28 @@ def headline_ratios(results: list[dict]) -> list[dict]:
     return out
 
 
+def fuel_over_energy(results: list[dict]) -> list[dict]:
+    """A fuel solve's time per scenario over the same method's energy solve, per (method,
+    batch, N) where both ran."""
+    out = []
+    for r in results:
+        if r.get("objective") != "fuel":
+            continue
+        for m in results:
+            if (m.get("objective") == "energy" and m["method"] == r["method"]
+                    and m["batch"] == r["batch"] and m["N"] == r["N"]):
+                out.append({"method": r["method"], "batch": r["batch"], "N": r["N"],
+                            "fuel_over_energy": r["solve_s_median"] / m["solve_s_median"],
+                            "iterations": (r["iterations"], m["iterations"])})
+    return out
+
+
 def run_bench(methods, batches, ns, *, repeats: int = 3, model: str = "kepler",
-              progress=None, limits: str | None = None, limit_fraction: float = 0.8) -> dict:
-    """Every (method, batch, N) row, the headline ratios and the N-scaling exponents.
+              progress=None, limits: str | None = None, limit_fraction: float = 0.8,
+              objective: Objective | None = None) -> dict:
+    """Every (method, batch, N) row, the headline ratios and the N-scaling exponents. With a
+    fuel `objective` every method runs the fuel problem, and MPSP and G-MPSP the energy one
+    too (`fuel_over_energy`).
 
     Runs with JAX's persistent compilation cache off (restored after), so `compile_s` is a
     compile and not a read from the disk cache."""
@@ -222,16 +262,28 @@ def run_bench(methods, batches, ns, *, repeats: int = 3, model: str = "kepler",
                 for batch in batches:
                     if progress:
                         progress(f"bench {method} batch {batch} N {n} ...")
-                    row = bench_one(method, batch, n, repeats=repeats, model=model,
-                                    limits=limits, limit_fraction=limit_fraction)
-                    if row is not None:
-                        results.append(row)
-                        if progress:
-                            progress(json.dumps(row))
+                    objectives = [objective]
+                    if (objective is not None and objective.cost == "fuel"
+                            and method not in PEERS):
+                        objectives = [None, objective]
+                    for obj in objectives:
+                        row = bench_one(method, batch, n, repeats=repeats, model=model,
+                                        limits=limits, limit_fraction=limit_fraction,
+                                        objective=obj)
+                        if row is not None:
+                            results.append(row)
+                            if progress:
+                                progress(json.dumps(row))
+    fuel = objective is not None and objective.cost == "fuel"
     return {**environment(), "model": model, "repeats": repeats, "limits": limits,
-            "limit_fraction": limit_fraction if limits else None, "results": results,
-            "gmpsp_over_mpsp": headline_ratios(results), "peer_ratios": peer_ratios(results),
-            "scaling": scaling_exponents(results)}
+            "limit_fraction": limit_fraction if limits else None,
+            "objective": None if objective is None else {"cost": objective.cost,
+                                                         "norm": objective.norm},
+            "results": results, "gmpsp_over_mpsp": headline_ratios(
+                [r for r in results if r.get("objective") == "energy"]),
+            "peer_ratios": peer_ratios(results),
+            "fuel_over_energy": fuel_over_energy(results) if fuel else [],
+            "scaling": scaling_exponents([r for r in results if r.get("objective") == "energy"])}
 
 
 def peer_ratios(results: list[dict]) -> list[dict]:
@@ -249,10 +301,12 @@ def peer_ratios(results: list[dict]) -> list[dict]:
     for peer in largest.values():
         peer_s = peer["solve_s_median"] / peer["batch"]
         for r in results:
-            if r["method"] in PEERS or r["N"] != peer["N"] or r["model"] != peer["model"]:
+            if (r["method"] in PEERS or r["N"] != peer["N"] or r["model"] != peer["model"]
+                    or r.get("objective") != peer.get("objective")):
                 continue
             ours = r["solve_s_median"] / r["batch"]
             out.append({"peer": peer["method"], "peer_batch": peer["batch"],
+                        "objective": peer.get("objective", "energy"),
                         "method": r["method"], "batch": r["batch"],
                         "N": r["N"], "devices": r.get("devices", 1),
                         "per_scenario": peer_s / ours,
@@ -268,6 +322,10 @@ def format_bench(report: dict) -> str:
              + (f", limits {report['limits']} at {report['limit_fraction']:g} of the unbounded "
                 "peak" if report.get("limits") else ""),
              f"XLA_FLAGS {report.get('xla_flags') or '(none)'}"]
+    if report.get("objective"):
+        norm = report["objective"]["norm"] or "the limit's, else ball"
+        lines.append(f"objective {report['objective']['cost']}, norm {norm}; fuel rows "
+                     "marked *, their last column the fuel delta-v [km/s]")
     lines.append(f"{'method':<11} {'batch':>5} {'N':>6} {'iter [ms]':>10} {'iter/scn [ms]':>13} "
                  f"{'solve [s]':>10} {'scn/s':>9} {'it':>3} {'compile [s]':>11} "
                  f"{'effort':>12} {'truth err [km]':>14}")
@@ -277,18 +335,26 @@ def format_bench(report: dict) -> str:
 
     for r in report["results"]:
         it = r.get("iteration_s_median")
+        fuel = r.get("objective") == "fuel"
+        name = r["method"] + ("*" if fuel else "")
         lines.append(
-            f"{r['method']:<11} {r['batch']:>5} {r['N']:>6} "
+            f"{name:<11} {r['batch']:>5} {r['N']:>6} "
             f"{fmt(it * 1e3 if it else None, '10.3f'):>10} "
             f"{fmt(it * 1e3 / r['batch'] if it else None, '13.4f'):>13} "
             f"{r['solve_s_median']:>10.4f} {r['batch'] / r['solve_s_median']:>9.1f} "
             f"{r['iterations']:>3} {fmt(r['compile_s'], '11.2f'):>11} {r['effort']:>12.5e} "
-            f"{fmt(r['terminal_position_error_max'], '14.2e'):>14}")
+            f"{fmt(r['terminal_position_error_max'], '14.2e'):>14}"
+            + (f" {r['fuel_delta_v']:.9e}" if fuel else ""))
     for h in report["gmpsp_over_mpsp"]:
         lines.append(f"G-MPSP / MPSP-RK4 per iteration, batch {h['batch']}, N {h['N']}: "
                      f"{h['gmpsp_over_mpsp_rk4']:.2f}x")
+    for h in report.get("fuel_over_energy", []):
+        lines.append(f"fuel / energy solve, {h['method']} batch {h['batch']}, N {h['N']}: "
+                     f"{h['fuel_over_energy']:.2f}x per scenario ({h['iterations'][0]} and "
+                     f"{h['iterations'][1]} updates)")
     for h in report.get("peer_ratios", []):
-        lines.append(f"{h['peer']} re-solve / {h['method']} batch {h['batch']} "
+        lines.append(f"{h['peer']}{' fuel' if h.get('objective') == 'fuel' else ''} re-solve / "
+                     f"{h['method']} batch {h['batch']} "
                      f"({h['devices']} core{'s' if h['devices'] > 1 else ''}), N {h['N']}: "
                      f"{h['per_scenario']:.1f}x per scenario, {h['per_core']:.1f}x per core")
     for s in report["scaling"]:

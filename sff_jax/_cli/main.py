@@ -160,9 +160,11 @@ def _scenario_from_args(args) -> Scenario:
     return scenario.replace(objective=objective)
 
 
-def check_objective(method: str, scenario: Scenario) -> None:
-    """Refuse (exit 2, naming the key) a fuel objective for a method that has none."""
-    if scenario.objective.cost == "fuel" and method not in FUEL_METHODS:
+def check_objective(method: str, scenario) -> None:
+    """Refuse (exit 2, naming the key) a fuel objective for a method that has none
+    (`scenario`: a `Scenario` or its `Objective`)."""
+    objective = getattr(scenario, "objective", scenario)
+    if objective.cost == "fuel" and method not in FUEL_METHODS:
         raise UsageError(f"objective.cost = 'fuel': {method} is a feedback law with no "
                          f"objective to choose; the fuel is minimised by "
                          f"{', '.join(FUEL_METHODS)}")
@@ -618,9 +620,22 @@ def _cmd_bench(args) -> int:
                                  what=f"bench {m} at --N {n} and --batch {batch}")
     if not 0 < args.limit_fraction:
         raise UsageError(f"--limit-fraction {args.limit_fraction}: must be > 0")
+    objective = None
+    if args.objective == "fuel" or args.norm is not None:
+        from sff_jax._scenario.scenario import Objective
+
+        if args.objective != "fuel":
+            raise UsageError("--norm is the fuel cost's norm: give it with --objective fuel")
+        for m in methods:
+            check_objective(m.removesuffix("-euler"), Objective("fuel"))
+        if args.limits is not None and args.norm not in (None, args.limits):
+            raise UsageError(f"--norm {args.norm} with --limits {args.limits}: the fuel cost "
+                             "and the thrust limit take the same norm")
+        objective = Objective("fuel", args.norm)
     report = run_bench(methods, batches, ns, repeats=args.repeats, model=args.model,
                        progress=lambda msg: print(msg, file=sys.stderr, flush=True),
-                       limits=args.limits, limit_fraction=args.limit_fraction)
+                       limits=args.limits, limit_fraction=args.limit_fraction,
+                       objective=objective)
     if args.json:
         _print_json(report)
     else:
@@ -827,6 +842,11 @@ def _bench_arguments(p: argparse.ArgumentParser) -> None:
                    "unbounded MPSP-RK4 peak, in this norm (default: unbounded)")
     p.add_argument("--limit-fraction", type=float, default=0.8,
                    help="u_max as a fraction of the unbounded peak (default 0.8)")
+    p.add_argument("--objective", choices=("energy", "fuel"), default=None,
+                   help="fuel: every method solves the minimum-fuel problem, and MPSP and "
+                   "G-MPSP the energy one too, for the ratio (docs/fuel.md)")
+    p.add_argument("--norm", choices=("ball", "box"), default=None,
+                   help="the fuel cost's norm (default: the --limits norm, else ball)")
     p.add_argument("--json", action="store_true", help="print one JSON document")
     p.set_defaults(func=_cmd_bench)
 

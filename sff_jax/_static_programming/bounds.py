@@ -220,6 +220,10 @@ def warm_start(B, U, r_k, limits: ControlLimits | None,
             free = free & (size > 0)
             target = U + zone.kappa * unit
     weight = free.astype(U.dtype)
+    if zone is not None and zone.norm == "ball" and limits is not None:
+        # The burns' few free steps fix ν's scale, the many saturated steps only its
+        # direction: the free steps' equations are held (weight 1e8) and the rest fitted.
+        weight = weight * 1e8
     M = (B[:, :, None] * B[:, None] * weight[:, None, None]).sum(axis=(0, 3))
     if zone is not None and zone.norm == "ball" and limits is not None:
         on = (~free[:, :1] & (jnp.linalg.norm(U, axis=1, keepdims=True) > 0)).astype(U.dtype)
@@ -234,15 +238,16 @@ def warm_start(B, U, r_k, limits: ControlLimits | None,
 
 
 def bounded_update(B, c, r_k, limits: ControlLimits | None, *starts,
-                   warm: WarmStart | None = None, zone: DeadZone | None = None
-                   ) -> BoundedUpdate:
+                   warm: WarmStart | None = None, zone: DeadZone | None = None,
+                   max_iter: int = NEWTON_MAX_ITER) -> BoundedUpdate:
     """Solve the bounded subproblem (module docstring) from the best of the multipliers
     `starts` and `warm.multiplier` (each (p, ...); the one with the largest dual value g, per
     scenario):
     `B` (N, p, m, ...) sensitivities, `c` (p, ...) the linearised terminal condition,
     `r_k` (...) the control weight r·Δt, `limits.u_max` (...) km/s².
 
-    With a dead zone `zone` (module docstring) `limits` may be None (no limit).
+    With a dead zone `zone` (module docstring) `limits` may be None (no limit). `max_iter`:
+    the Newton iteration's budget.
 
     Per Newton iteration B is read three times (J, the step's B_kᵀd, ∇g at the new point):
     the line search is elementwise, since v(ν + t·d) = v(ν) + t·B_kᵀd/r_k."""
@@ -300,7 +305,7 @@ def bounded_update(B, c, r_k, limits: ControlLimits | None, *starts,
 
     def running(carry):
         i, _, _, _, _, _, done = carry
-        return jnp.any(~done) & (i < NEWTON_MAX_ITER)
+        return jnp.any(~done) & (i < max_iter)
 
     def body(carry):
         i, nu, value, U, grad, v, done = carry

@@ -44,6 +44,7 @@ import numpy as np
 from sff_jax._common.custom_types import Array
 from sff_jax._scenario.params import ControlLimits, ScenarioParams
 from sff_jax._static_programming.bounds import (
+    NEWTON_MAX_ITER,
     DeadZone,
     _size,
     bounded_update,
@@ -57,6 +58,12 @@ LEVELS = 10.0 ** -np.arange(0.0, 7.0, 1.0)
 """ε·u_ref of the continuation's levels, ending at FINAL_EPS."""
 LEVEL_RTOL = 1e-8
 """A level is solved when |c − Σ_k B_kU_k| ≤ LEVEL_RTOL × u_ref Σ_k|B_k| per component."""
+LEVEL_ITERATIONS = 6
+"""Newton budget of an intermediate level of the continuation (the last has the full one)."""
+STEP_RTOL = 1e-12
+"""The active-set step's terminal residual, in the units of LEVEL_RTOL."""
+DUAL_RTOL = 1e-10
+"""The active-set step's tolerance on q_k = |B_kᵀν|_*/Δt against 1 (`_active_set_step`)."""
 
 
 class FuelRule(eqx.Module):
@@ -99,12 +106,12 @@ def fuel_update(B, c, rule: FuelRule, U, nu_energy):
 
     scale = u_ref * jnp.abs(B).sum(axis=(0, 2))  # (p, ...): as the Newton tolerance's
 
-    def solve(eps_scaled, *starts, warm=False):
+    def solve(eps_scaled, *starts, warm=False, max_iter=NEWTON_MAX_ITER):
         eps = eps_scaled / u_ref
         r_k = eps * rule.dt
         zone = DeadZone(kappa=1.0 / eps, norm=norm, u_scale=u_ref)
         w = warm_start(B, U, r_k, limits, zone) if warm else None
-        out = bounded_update(B, c, r_k, limits, *starts, warm=w, zone=zone)
+        out = bounded_update(B, c, r_k, limits, *starts, warm=w, zone=zone, max_iter=max_iter)
         out = eqx.tree_at(lambda o: o.newton_iterations, out,
                           jnp.broadcast_to(out.newton_iterations, c.shape[1:]))
         # A level counts as solved when its terminal residual is within LEVEL_RTOL: below
@@ -113,6 +120,56 @@ def fuel_update(B, c, rule: FuelRule, U, nu_energy):
                            axis=0)
         return eqx.tree_at(lambda o: o.converged, out, residual <= LEVEL_RTOL)
 
+    def newton():
+        return _newton_path(solve, B, c, U, rule, nu_energy, u_ref)
+
+    step, ok = _active_set_step(B, c, U, rule, u_ref, scale)
+    # Per scenario: the active-set step where it holds, the Newton path elsewhere (run only
+    # when some scenario needs it).
+    out, infeasible = jax.lax.cond(jnp.all(ok), lambda: (step, jnp.zeros(ok.shape, bool)),
+                                   newton)
+    return jnp.where(_expand(ok, step), step, out), infeasible & ~ok
+
+
+def _active_set_step(B, c, U, rule: FuelRule, u_ref, scale):
+    """The update at (or near) the outer fixed point, without a Newton iteration: the
+    multiplier ν that explains the current controls (`warm_start` at the final ε), the thrust
+    directions (signs) it gives the burning steps, their magnitudes re-solved from the
+    terminal condition (`_finish`), and a check that ν, controls and pattern meet the
+    subproblem's optimality conditions: q_k = |B_kᵀν|_*/Δt ≤ 1 where a step coasts, ≥ 1 where
+    it saturates, 1 (to ε·u_ref) where it burns below the limit, and the terminal residual
+    within STEP_RTOL. **Returns:** (controls, where it holds)."""
+    norm, limits = rule.norm, rule.limits
+    eps = FINAL_EPS / u_ref
+    r_k = eps * rule.dt
+    zone = DeadZone(kappa=1.0 / eps, norm=norm, u_scale=u_ref)
+    nu = warm_start(B, U, r_k, limits, zone).multiplier
+    Bt = (B * nu[None, :, None]).sum(axis=1)  # (N, m, ...)
+    u_max = None if limits is None else limits.u_max
+    if norm == "box":
+        q, size, direction = jnp.abs(Bt) / rule.dt, jnp.abs(U), jnp.sign(Bt)
+    else:
+        q = jnp.linalg.norm(Bt, axis=1, keepdims=True) / rule.dt
+        size = jnp.linalg.norm(U, axis=1, keepdims=True)
+        direction = Bt / jnp.maximum(q * rule.dt, 1e-300)
+    burning = size > 0
+    on = jnp.zeros(size.shape, bool) if u_max is None else size >= u_max * (1 - 1e-12)
+    free = burning & ~on
+    U_dir = jnp.where(on, (0.0 if u_max is None else u_max) * direction,
+                      jnp.where(free, size * direction, 0.0))
+    U_new, finished = _finish(B, c, U_dir, limits, norm)
+    holds = jnp.where(~burning, q <= 1 + DUAL_RTOL, True)
+    holds &= jnp.where(on, q >= 1 - DUAL_RTOL, True)
+    holds &= jnp.where(free, jnp.abs(q - 1) <= 2 * FINAL_EPS + DUAL_RTOL, True)
+    residual = jnp.max(jnp.abs(c - (B * U_new[:, None]).sum(axis=(0, 2))) / scale, axis=0)
+    ok = jnp.all(holds, axis=(0, 1)) & finished & (residual <= STEP_RTOL)
+    return U_new, ok
+
+
+def _newton_path(solve, B, c, U, rule, nu_energy, u_ref):
+    """The regularised subproblem by semismooth Newton: the final ε from the current controls'
+    multiplier, else the continuation; then `_finish`. **Returns:** (controls, infeasible)."""
+    norm, limits = rule.norm, rule.limits
     final = solve(FINAL_EPS, warm=True)
 
     def continuation():
@@ -125,7 +182,11 @@ def fuel_update(B, c, rule: FuelRule, U, nu_energy):
         first = solve(LEVELS[0], start, warm=True)
 
         def level(best, eps_scaled):
-            out = solve(eps_scaled, best.multiplier)
+            # an intermediate level is a warm start for the next: a short Newton budget
+            last = eps_scaled == LEVELS[-1]
+            out = jax.lax.cond(last, lambda: solve(eps_scaled, best.multiplier),
+                               lambda: solve(eps_scaled, best.multiplier,
+                                             max_iter=LEVEL_ITERATIONS))
             kept = jax.tree.map(lambda a, b: jnp.where(_expand(out.converged, a), a, b), out,
                                 best)
             return kept, out.infeasible
@@ -137,7 +198,7 @@ def fuel_update(B, c, rule: FuelRule, U, nu_energy):
                             best)
 
     out = jax.lax.cond(jnp.all(final.converged), lambda: final, continuation)
-    return _finish(B, c, out.controls, limits, norm), out.infeasible
+    return _finish(B, c, out.controls, limits, norm)[0], out.infeasible
 
 
 def _finish(B, c, U, limits, norm: str):
@@ -188,7 +249,7 @@ def _finish(B, c, U, limits, norm: str):
         return jnp.max(jnp.abs(c - (B * V[:, None]).sum(axis=(0, 2))) / row, axis=0)
 
     better = keeps & (residual(polished) <= residual(U))
-    return jnp.where(_expand(better, U), polished, U)
+    return jnp.where(_expand(better, U), polished, U), better
 
 
 def _pinv_solve(M, rhs):
