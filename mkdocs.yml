@@ -40,6 +40,7 @@ nav:
       - 07 Your own model: notebooks/07_user_model.ipynb
       - 08 Control limits: notebooks/08_control_limits.ipynb
       - 09 Guidance under errors: notebooks/09_guidance.ipynb
+      - 10 Minimum-fuel transfers: notebooks/10_fuel.ipynb
 
 theme:
   name: material

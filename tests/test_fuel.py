@@ -75,9 +75,9 @@ def test_fuel_mpsp_equals_ipopt_on_the_same_rk4_problem(case, norm, fraction):
     assert dv < _fuel(U_energy, s.dt_s, norm)
 
 
-@pytest.mark.parametrize("norm", ["ball"])
-def test_fuel_gmpsp_agrees_with_mpsp(norm):
-    s = _fuel_scenario("ecc", norm, 0.8)
+@pytest.mark.parametrize(("norm", "fraction"), [("ball", 0.8), ("box", None)])
+def test_fuel_gmpsp_agrees_with_mpsp(norm, fraction):
+    s = _fuel_scenario("ecc", norm, fraction)
     m = sj.solve(s.params(), sj.MPSP(), model="kepler")
     g = sj.solve(s.params(), sj.GMPSP(), model="kepler")
     assert int(g.status) == int(m.status) == sj.Status.CONVERGED

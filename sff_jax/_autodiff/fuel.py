@@ -97,8 +97,7 @@ def fuel_solution(solver, guess, adjoint, model, params, controls0, verify):
 
     value = fuel_metric(U, fixed_params.dt, params.objective.norm)
     L = lagrangian(model, params)
-    fuel = jnp.where(run.status == Status.CONVERGED, value + (L - jax.lax.stop_gradient(L)),
-                     _nan_derivative(value, L))
+    fuel = _with_derivative(value, L, run.status == Status.CONVERGED)
     info = dict(solution.info, fuel_km_s=fuel)
     solution = jax.tree.map(
         lambda a: _nan_derivative(a, L) if jnp.issubdtype(jnp.result_type(a), jnp.floating)
@@ -107,6 +106,20 @@ def fuel_solution(solver, guess, adjoint, model, params, controls0, verify):
     if params.objective.norm == "ball":
         fields["delta_v"] = fuel
     return _replace(solution, **fields)
+
+
+@jax.custom_jvp
+def _with_derivative(value, link, converged):
+    """`value`, with `link`'s derivative where the solve converged and NaN elsewhere."""
+    del link, converged
+    return value
+
+
+@_with_derivative.defjvp
+def _with_derivative_jvp(primals, tangents):
+    value, _, converged = primals
+    scale = jnp.where(converged, 1.0, jnp.nan)
+    return value, scale * tangents[1]
 
 
 @jax.custom_jvp

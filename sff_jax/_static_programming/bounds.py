@@ -342,10 +342,14 @@ def bounded_update(B, c, r_k, limits: ControlLimits | None, *starts,
             if zone is not None:
                 # With a dead zone g is the sum of terms of size Δv whose differences near the
                 # optimum are below its rounding (ε small): a step that cuts the scaled
-                # residual by a tenth passes too.
-                trial_grad = c[None] - jax.vmap(lambda tu: _BU(B, tu))(trial_U)
-                ok |= (jnp.max(jnp.abs(trial_grad) / tol[None], axis=1)
-                       <= 0.9 * residual(grad)[None])
+                # residual by a tenth passes too (looked at only where no step passed
+                # Armijo: it reads B once per trial).
+                def by_residual():
+                    trial_grad = c[None] - jax.vmap(lambda tu: _BU(B, tu))(trial_U)
+                    return ok | (jnp.max(jnp.abs(trial_grad) / tol[None], axis=1)
+                                 <= 0.9 * residual(grad)[None])
+
+                ok = jax.lax.cond(jnp.all(full | jnp.any(ok, axis=0)), lambda: ok, by_residual)
             pick = jnp.where(full, 0, jnp.argmax(ok, axis=0)).astype(jnp.int32)
             # The chosen step per scenario, applied afresh (an elementwise pass; cheaper than
             # gathering the chosen trial out of the (T, N, m, ...) trial arrays).

@@ -58,8 +58,9 @@ LEVELS = 10.0 ** -np.arange(0.0, 7.0, 1.0)
 """ε·u_ref of the continuation's levels, ending at FINAL_EPS."""
 LEVEL_RTOL = 1e-8
 """A level is solved when |c − Σ_k B_kU_k| ≤ LEVEL_RTOL × u_ref Σ_k|B_k| per component."""
-LEVEL_ITERATIONS = 6
-"""Newton budget of an intermediate level of the continuation (the last has the full one)."""
+FAST_ITERATIONS = 8
+"""Newton budget of the attempt at the final ε from the current controls' multiplier: near the
+fixed point it converges in a few steps; otherwise the continuation takes over."""
 STEP_RTOL = 1e-12
 """The active-set step's terminal residual, in the units of LEVEL_RTOL."""
 DUAL_RTOL = 1e-10
@@ -170,7 +171,7 @@ def _newton_path(solve, B, c, U, rule, nu_energy, u_ref):
     """The regularised subproblem by semismooth Newton: the final ε from the current controls'
     multiplier, else the continuation; then `_finish`. **Returns:** (controls, infeasible)."""
     norm, limits = rule.norm, rule.limits
-    final = solve(FINAL_EPS, warm=True)
+    final = solve(FINAL_EPS, warm=True, max_iter=FAST_ITERATIONS)
 
     def continuation():
         # The first level starts from the energy multiplier scaled so that the largest
@@ -182,11 +183,7 @@ def _newton_path(solve, B, c, U, rule, nu_energy, u_ref):
         first = solve(LEVELS[0], start, warm=True)
 
         def level(best, eps_scaled):
-            # an intermediate level is a warm start for the next: a short Newton budget
-            last = eps_scaled == LEVELS[-1]
-            out = jax.lax.cond(last, lambda: solve(eps_scaled, best.multiplier),
-                               lambda: solve(eps_scaled, best.multiplier,
-                                             max_iter=LEVEL_ITERATIONS))
+            out = solve(eps_scaled, best.multiplier)
             kept = jax.tree.map(lambda a, b: jnp.where(_expand(out.converged, a), a, b), out,
                                 best)
             return kept, out.infeasible
