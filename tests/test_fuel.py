@@ -156,3 +156,12 @@ def test_objective_section_round_trips_through_toml():
     # the norm defaults to the limit's
     doc = tomllib.loads(scenario_to_toml(s.replace(objective=sj.Objective("fuel"))))
     assert scenario_from_mapping(doc).params().objective.norm == "box"
+
+
+@pytest.mark.parametrize("method", ["lqr", "sdre", "fsdre", "lqr-nn"])
+def test_cli_refuses_a_fuel_objective_for_a_feedback_method(method, capsys):
+    from sff_jax._cli.main import EXIT_BAD_INPUT, main
+
+    code = main(["solve", "--method", method, "--objective", "fuel"])
+    assert code == EXIT_BAD_INPUT
+    assert "objective.cost = 'fuel'" in capsys.readouterr().err
