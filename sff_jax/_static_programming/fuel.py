@@ -46,6 +46,7 @@ from sff_jax._scenario.params import ControlLimits, ScenarioParams
 from sff_jax._static_programming.bounds import (
     NEWTON_MAX_ITER,
     DeadZone,
+    _expand,
     _size,
     bounded_update,
     warm_start,
@@ -266,6 +267,3 @@ def fuel_metric(U, dt, norm: str):
     """Δv Σ_k Δt|U_k|_n of U (N, m, ...) in the objective's norm, km/s: (...)."""
     return _size(U, norm).sum(axis=0) * dt
 
-
-def _expand(flag, like):
-    return flag.reshape((1,) * (like.ndim - flag.ndim) + flag.shape)
