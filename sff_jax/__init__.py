@@ -7,7 +7,7 @@ single functions and to prefer 512-bit vectors (opt out with `SFF_JAX_KEEP_XLA_F
 
 The public API is what `__all__` lists, grouped as docs/api.md groups it: solving, models and
 simulation, scenarios, orbits and constants, control building blocks, gradients, sweeps. The
-implementation lives in private subpackages (`_dynamics`, `_scenario`, `_control`,
+implementation lives in private subpackages (`_dynamics`, `_scenario`, `_scoring`, `_control`,
 `_static_programming`, `_solve`, `_autodiff`, `_batch`, `_cli`), re-exported here. Two public
 submodules sit beside it: `sff_jax.experiments` (the thesis' studies) and `sff_jax.figures`
 (the figure helpers the notebooks use; needs matplotlib).

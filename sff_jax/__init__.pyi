@@ -88,7 +88,7 @@ from sff_jax._scenario.scenario import ScenarioError as ScenarioError
 from sff_jax._scenario.toml_file import load_scenario as load_scenario
 from sff_jax._scenario.toml_file import scenario_from_mapping as scenario_from_mapping
 from sff_jax._scenario.toml_file import scenario_to_toml as scenario_to_toml
-from sff_jax._solve.solution import Solution as Solution
+from sff_jax._scoring.solution import Solution as Solution
 from sff_jax._solve.solvers import FATROP as FATROP
 from sff_jax._solve.solvers import GMPSP as GMPSP
 from sff_jax._solve.solvers import IPOPT as IPOPT

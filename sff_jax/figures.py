@@ -14,7 +14,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from sff_jax._solve.solution import Solution
+from sff_jax._scoring.solution import Solution
 
 __all__ = ["plane_views", "trajectory_3d", "control_histories", "tracking_errors",
            "state_differences"]

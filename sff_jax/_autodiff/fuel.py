@@ -63,7 +63,7 @@ def fuel_solution(solver, guess, adjoint, model, params, controls0, verify):
     """The fuel solve's `Solution` (module docstring): the iteration on stopped parameters,
     scored, with `info["fuel_km_s"]` = Σ_k Δt|U_k|_n carrying the envelope derivative."""
     from sff_jax._autodiff.implicit import UnrolledAdjoint
-    from sff_jax._solve.solution import score
+    from sff_jax._scoring.solution import score
 
     if isinstance(adjoint, UnrolledAdjoint):
         raise ValueError("UnrolledAdjoint: a fuel objective is not supported (its update is a "

@@ -70,7 +70,7 @@ from sff_jax._runtime.resources import HOST_BYTES_PER_ROW, check_fits, solve_byt
 from sff_jax._scenario.keys import key_setter
 from sff_jax._scenario.params import ScenarioParams
 from sff_jax._scenario.scenario import Limits, PlantOverride, Scenario, ScenarioError
-from sff_jax._solve.solution import Solution
+from sff_jax._scoring.solution import Solution
 from sff_jax._solve.solvers import solve
 from sff_jax._solve.timed import METHODS, default_model, method_solver
 from sff_jax._static_programming.iteration import IterationOptions

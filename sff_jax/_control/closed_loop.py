@@ -18,7 +18,7 @@ from sff_jax._dynamics.model import InertialTruth, Model, default_plant, get_mod
 from sff_jax._dynamics.simulate import simulate_controller
 from sff_jax._scenario.params import ControlLimits, ScenarioParams
 from sff_jax._scenario.relative_orbit import initial_state
-from sff_jax._solve.solution import Solution, score
+from sff_jax._scoring.solution import Solution, score
 
 
 class Saturated(eqx.Module):

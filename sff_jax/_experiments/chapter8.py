@@ -8,7 +8,7 @@ import equinox as eqx
 from sff_jax._control.closed_loop import solve_lqr, solve_sdre
 from sff_jax._control.lqr_nn.controller import LQRNNSettings, default_settings, solve_lqr_nn
 from sff_jax._scenario.scenario import Scenario
-from sff_jax._solve.solution import Solution
+from sff_jax._scoring.solution import Solution
 
 CASES = {
     "lqr": "LQR (nominal model), actual plant",

@@ -34,7 +34,7 @@ from sff_jax._guidance.replan import Planner, Start
 from sff_jax._scenario.params import ErrorParams, ScenarioParams
 from sff_jax._scenario.relative_orbit import initial_state, target_state
 from sff_jax._scenario.scenario import Errors, Scenario
-from sff_jax._solve.solution import control_metrics
+from sff_jax._scoring.solution import control_metrics
 
 MIN_REPLAN_STEPS = 2
 """The fewest control steps a re-plan may have left: six terminal conditions need at least six

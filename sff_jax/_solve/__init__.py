@@ -1,1 +1,2 @@
-"""Solvers as objects, the one `solve` entry point, `Solution`, and the CasADi peers."""
+"""Solvers as objects, the one `solve` entry point and the CasADi peers (the `Solution` they
+return lives in `sff_jax._scoring`)."""

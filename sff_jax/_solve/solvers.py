@@ -34,7 +34,7 @@ from sff_jax._dynamics.model import Model, default_plant, get_model, is_builtin
 from sff_jax._scenario.params import ObjectiveParams, ScenarioParams
 from sff_jax._scenario.relative_orbit import initial_state
 from sff_jax._scenario.scenario import Scenario
-from sff_jax._solve.solution import Solution, score, verify_solution
+from sff_jax._scoring.solution import Solution, score, verify_solution
 from sff_jax._static_programming.gmpsp import (
     ADJOINT,
     FORWARD,

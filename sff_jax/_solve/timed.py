@@ -10,7 +10,7 @@ import numpy as np
 
 from sff_jax._dynamics.model import default_plant, get_model
 from sff_jax._scenario.scenario import Scenario
-from sff_jax._solve.solution import Solution, verify_solution
+from sff_jax._scoring.solution import Solution, verify_solution
 from sff_jax._solve.solvers import (
     FATROP,
     GMPSP,

@@ -38,7 +38,7 @@ from sff_jax._dynamics.rk import TABLEAUX, rk_step, stage_nodes
 from sff_jax._dynamics.simulate import Integrator, simulate
 from sff_jax._scenario.params import ScenarioParams
 from sff_jax._scenario.relative_orbit import initial_state, target_state
-from sff_jax._solve.solution import Solution, score
+from sff_jax._scoring.solution import Solution, score
 from sff_jax._static_programming import batch_last as _batch_last
 from sff_jax._static_programming.fuel import update_rule
 from sff_jax._static_programming.hill_kernel import hill_gmpsp_chunk_update

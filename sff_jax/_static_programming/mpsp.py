@@ -18,7 +18,7 @@ from sff_jax._dynamics.discrete import DiscreteMap
 from sff_jax._dynamics.model import Model, default_plant, get_model, is_builtin
 from sff_jax._scenario.params import DynamicsParams, ScenarioParams
 from sff_jax._scenario.relative_orbit import initial_state, target_state
-from sff_jax._solve.solution import Solution, score
+from sff_jax._scoring.solution import Solution, score
 from sff_jax._static_programming.batch_last import (
     batched_iterations,
     batched_linear_feedback_rollout,

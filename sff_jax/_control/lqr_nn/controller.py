@@ -48,7 +48,7 @@ from sff_jax._dynamics.model import InertialTruth, Model, default_plant, get_mod
 from sff_jax._dynamics.simulate import Integrator
 from sff_jax._scenario.params import ScenarioParams
 from sff_jax._scenario.relative_orbit import initial_state, relative_orbit_state, target_state
-from sff_jax._solve.solution import Solution, score
+from sff_jax._scoring.solution import Solution, score
 
 _ACC = np.asarray(ACCELERATION_ROWS)
 
