@@ -6,18 +6,26 @@ import dataclasses
 import os
 import tempfile
 
+from sff_jax._cli.common import (
+    EXIT_NOT_CONVERGED,
+    EXIT_OK,
+    MAX_ITERATIONS,
+    UsageError,
+    add_scenario_args,
+    check_output_file,
+    int_at_least,
+    positive_float,
+    print_json,
+    scenario_from_args,
+    write_controls_csv,
+)
+
 BUNDLE_RUNS = 20
 """Runs per method drawn in the trajectory bundle (`--plot`)."""
 
 
 def guide_arguments(p: argparse.ArgumentParser) -> None:
     """`sff-jax guide`: its description and arguments."""
-    from sff_jax._cli.main import (
-        MAX_ITERATIONS,
-        _add_scenario_args,
-        _int_at_least,
-        _positive_float,
-    )
     from sff_jax._dynamics.model import MODELS
     from sff_jax._guidance.names import DEFAULT_REPLAN_ITERATIONS, GUIDE_METHODS
     from sff_jax._scenario.scenario import ERROR_KEYS
@@ -37,34 +45,34 @@ def guide_arguments(p: argparse.ArgumentParser) -> None:
                 "previous plan goes on). --json writes NaN and infinity as null.")
     p.add_argument("--method", required=True, metavar="M[,M...]",
                    help=f"comma-separated, from {', '.join(GUIDE_METHODS)}")
-    _add_scenario_args(p)
+    add_scenario_args(p)
     p.add_argument("--error", action="append", metavar="KEY=VALUE",
                    help="set an [errors] key (repeatable): " + "; ".join(
                        f"{k}: {v}" for k, v in ERROR_KEYS.items()).replace("%", "%%"))
-    p.add_argument("--every-s", dest="every_s", type=_positive_float, default=100.0,
+    p.add_argument("--every-s", dest="every_s", type=positive_float, default=100.0,
                    help="guidance interval [s], a whole number of control steps (default 100)")
-    p.add_argument("--min-horizon-s", dest="min_horizon_s", type=_positive_float, default=None,
+    p.add_argument("--min-horizon-s", dest="min_horizon_s", type=positive_float, default=None,
                    help="no re-plan with less than this left [s] (default --every-s)")
     p.add_argument("--replan-iterations", dest="replan_iterations",
-                   type=_int_at_least(1, 1000), default=DEFAULT_REPLAN_ITERATIONS,
+                   type=int_at_least(1, 1000), default=DEFAULT_REPLAN_ITERATIONS,
                    help=f"update budget of a re-plan (default {DEFAULT_REPLAN_ITERATIONS})")
     p.add_argument("--open-loop", action="store_true",
                    help="mpsp, gmpsp: fly the first plan with no re-plans (the same as "
                         "naming mpsp-open, gmpsp-open)")
-    p.add_argument("--runs", type=_int_at_least(1, 10_000_000), default=100,
+    p.add_argument("--runs", type=int_at_least(1, 10_000_000), default=100,
                    help="runs per method (default 100)")
-    p.add_argument("--seed", type=_int_at_least(0, 2**32 - 1), default=0,
+    p.add_argument("--seed", type=int_at_least(0, 2**32 - 1), default=0,
                    help="the draws' seed (default 0): run r draws from "
                         "fold_in(PRNGKey(seed), r)")
     p.add_argument("--out", metavar="DIR", default=None,
                    help="output directory (Parquet dataset); default: none kept")
     p.add_argument("--resume", action="store_true", help="continue a killed run in --out")
-    p.add_argument("--chunk", type=_int_at_least(1), default=64,
+    p.add_argument("--chunk", type=int_at_least(1), default=64,
                    help="runs per compiled call (default 64)")
     p.add_argument("--model", choices=list(MODELS), default=None,
                    help="model the method plans on (default truth); guided flights fly on "
                         "the truth plant, feedback controllers on this model")
-    p.add_argument("--max-iter", type=_int_at_least(1, MAX_ITERATIONS), default=None,
+    p.add_argument("--max-iter", type=int_at_least(1, MAX_ITERATIONS), default=None,
                    help="update budget of the first MPSP/G-MPSP plan (default 30)")
     p.add_argument("--controls-out", metavar="FILE.csv", default=None,
                    help="with --runs 1 and one method: the acceleration applied to the "
@@ -81,7 +89,6 @@ def guide_arguments(p: argparse.ArgumentParser) -> None:
 
 def _errors(scenario, items):
     """The scenario with its [errors] updated by the --error KEY=VALUE items."""
-    from sff_jax._cli.main import UsageError
     from sff_jax._scenario.scenario import ERROR_KEYS, Errors
 
     if not items:
@@ -102,7 +109,6 @@ def _errors(scenario, items):
 
 
 def _methods(text: str) -> list[str]:
-    from sff_jax._cli.main import UsageError
     from sff_jax._guidance.names import GUIDE_METHODS
 
     methods = [m.strip() for m in text.split(",")]
@@ -116,18 +122,10 @@ def _methods(text: str) -> list[str]:
 
 def cmd_guide(args) -> int:
     from sff_jax._batch.sweep_dir import SweepError
-    from sff_jax._cli.main import (
-        EXIT_NOT_CONVERGED,
-        EXIT_OK,
-        UsageError,
-        _check_output_file,
-        _print_json,
-        _scenario_from_args,
-    )
     from sff_jax._guidance.flight import Guidance
     from sff_jax._guidance.names import GUIDED
 
-    scenario = _errors(_scenario_from_args(args), args.error)
+    scenario = _errors(scenario_from_args(args), args.error)
     methods = _methods(args.method)
     if args.open_loop:
         methods = [f"{m}-open" if m in GUIDED else m for m in methods]
@@ -137,8 +135,8 @@ def cmd_guide(args) -> int:
     if args.controls_out is not None:
         if args.runs != 1 or len(methods) != 1:
             raise UsageError("--controls-out needs --runs 1 and one --method")
-        _check_output_file("--controls-out", args.controls_out)
-        _check_output_file("--controls-out", initial_state_path(args.controls_out))
+        check_output_file("--controls-out", args.controls_out)
+        check_output_file("--controls-out", initial_state_path(args.controls_out))
     if args.resume and args.out is None:
         raise UsageError("--resume needs --out DIR")
     if args.plot:
@@ -182,7 +180,7 @@ def cmd_guide(args) -> int:
 
             row["terminal_error"] = [row.pop(c) for c in TERMINAL_COLUMNS]
             rows.append({k: (v.item() if hasattr(v, "item") else v) for k, v in row.items()})
-        _print_json({"scenario": scenario.name, "out": args.out, "every_s": args.every_s,
+        print_json({"scenario": scenario.name, "out": args.out, "every_s": args.every_s,
                      "errors": dataclasses.asdict(scenario.errors) if scenario.errors else {},
                      "rows": rows, "summary": stats, "navigation_floor": floor,
                      "figures": figures})
@@ -230,11 +228,10 @@ def _plots(scenario, methods, guidance, args, df, floor):
 def _controls_out(scenario, method, guidance, args) -> None:
     import numpy as np
 
-    from sff_jax._cli.main import UsageError, _write_controls_csv
 
     flight = _flights(scenario, method, guidance, args, 1)
     applied = np.asarray(flight.controls[0]) + np.asarray(flight.disturbance[0])[None]
-    _write_controls_csv(args.controls_out, scenario.dt_s * np.arange(scenario.n_steps + 1),
+    write_controls_csv(args.controls_out, scenario.dt_s * np.arange(scenario.n_steps + 1),
                         applied)
     path = initial_state_path(args.controls_out)
     try:
