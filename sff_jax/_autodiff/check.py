@@ -22,13 +22,19 @@ class GradientCheck:
     value: float
     """f(x)."""
     gradient: np.ndarray
+    """The gradient under test (given, or `jax.grad(f)(x)`)."""
     finite_difference: np.ndarray
+    """Central differences (f(x + h_i e_i) − f(x − h_i e_i))/(2h_i)."""
     relative_error: np.ndarray
+    """|gradient − finite_difference| over the larger of the two per parameter (with a floor scaled
+    by |f|, so a zero gradient is compared in absolute terms); inf where the gradient is not
+    finite."""
     steps: np.ndarray
     """The finite-difference step h_i used for each parameter."""
 
     @property
     def max_relative_error(self) -> float:
+        """The largest `relative_error` (0 for k = 0)."""
         return float(np.max(self.relative_error)) if self.relative_error.size else 0.0
 
 

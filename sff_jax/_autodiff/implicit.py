@@ -62,7 +62,10 @@ class ImplicitAdjoint(AbstractAdjoint):
     solve of the KKT system (relative residual, iteration cap)."""
 
     cg_tol: float = eqx.field(static=True, default=1e-11)
+    """Relative residual at which the projected conjugate-gradient solve of the KKT system (on the
+    null space of J) stops."""
     cg_max_iter: int = eqx.field(static=True, default=60)
+    """Iteration cap of that conjugate-gradient solve."""
 
 
 class UnrolledAdjoint(AbstractAdjoint):
@@ -70,6 +73,8 @@ class UnrolledAdjoint(AbstractAdjoint):
     the solver's `max_iter`) with the solve's stopping rules (module doc)."""
 
     iterations: int | None = eqx.field(static=True, default=None)
+    """Updates differentiated through (≥ 1); None: the solver's `max_iter`. Fewer than the solve
+    needs give the derivative of an unconverged iterate."""
 
     def __check_init__(self):
         if self.iterations is not None and self.iterations < 1:

@@ -11,17 +11,30 @@ class Status(enum.IntEnum):
     """Outcome of a solve; `Status.message(code)` says what it means and what to do."""
 
     CONVERGED = 0
+    """0: every stopping rule held (closed-loop methods: the closed loop and its CAREs
+    succeeded)."""
     MAX_ITERATIONS = 1
+    """1: the update budget (`max_iter`) ran out before the stopping rules held: raise it, or check
+    that the problem is feasible."""
     DIVERGED = 2
+    """2: the iterates or the trajectory became NaN or grew without bound."""
     FAILED = 3
+    """3: a linear solve was singular (an ill-conditioned update, a CARE without a stabilising
+    solution) or the plant integration failed."""
     INFEASIBLE = 4
+    """4: with control limits, no admissible control history reaches the target
+    (docs/methods/limits.md): raise `limits.u_max_km_s2` or t_f."""
 
     @property
     def label(self) -> str:
+        """The lower-case name ("converged", "max_iterations", …) that the CLI, `--json` and every
+        sweep row print."""
         return self.name.lower()
 
     @staticmethod
     def message(code: int) -> str:
+        """The sentence for a status code (an int, an int32 array of one element or a `Status`):
+        what it means and what to do."""
         return _MESSAGES[Status(int(code))]
 
 

@@ -58,7 +58,10 @@ class DiscreteMap(eqx.Module):
     """
 
     model: Model
+    """The continuous-time model discretised."""
     scheme: str = eqx.field(static=True, default="rk4")
+    """"rk4" (default: classical RK4, the control held over the step) or "euler" (forward Euler, the
+    thesis' MPSP map)."""
 
     def __check_init__(self):
         if self.scheme not in SCHEMES:

@@ -38,6 +38,7 @@ class Model(eqx.Module):
     state_dim: ClassVar[int] = 6
     """Length of the model's own state vector."""
     description: ClassVar[str] = "a user-written model"
+    """One line on what the model is (`sff-jax` prints it with the model's name)."""
     second_order: ClassVar[bool] = False
     """True when the state is the Hill state [x, ẋ, y, ẏ, z, ż], its position rows are
     d(position)/dt = velocity exactly, the control adds to the acceleration rows, and
@@ -87,6 +88,9 @@ class Model(eqx.Module):
 
 
 class HCW(Model):
+    """Model 1, `"hcw"`: the linear Hill–Clohessy–Wiltshire equations about a circular chief of
+    radius a (thesis eq. LINEAR_EOM), ω = √(μ/a³); the state is the Hill state. The LQR's design
+    model (docs/models.md, model 1: HCW)."""
     name: ClassVar[str] = "hcw"
     state_dim: ClassVar[int] = 6
     description: ClassVar[str] = "linear HCW, circular chief of radius a"
@@ -100,6 +104,9 @@ class HCW(Model):
 
 
 class Kepler(Model):
+    """Model 2, `"kepler"`: nonlinear relative motion about a Keplerian chief of any eccentricity
+    (thesis eq. EQN_SFF, corrected), the chief's anomaly from Kepler's equation at every time; the
+    state is the Hill state (docs/models.md, model 2: nonlinear Keplerian relative motion)."""
     name: ClassVar[str] = "kepler"
     state_dim: ClassVar[int] = 6
     description: ClassVar[str] = "nonlinear relative motion, Keplerian eccentric chief"
@@ -116,6 +123,9 @@ class Kepler(Model):
 
 
 class DifferentialJ2(Model):
+    """Model 3, `"j2"`: model 2 plus the exact difference of the deputy's and the chief's J2
+    accelerations, in the Keplerian Hill frame; the state is the Hill state (docs/models.md, model
+    3: differential J2 in the Keplerian Hill frame)."""
     name: ClassVar[str] = "j2"
     state_dim: ClassVar[int] = 6
     description: ClassVar[str] = "nonlinear + exact differential J2, Keplerian Hill frame"
@@ -128,6 +138,10 @@ class DifferentialJ2(Model):
 
 
 class InertialTruth(Model):
+    """Model 4, `"truth"`: chief and deputy in ECI under two-body gravity ± J2, the deputy carried
+    relative to the chief; state [r_c, v_c, δr, δv] (12), thrust in the chief's osculating Hill
+    frame, output mapped back to it. The plant on which every terminal error is measured
+    (docs/models.md, model 4: inertial truth)."""
     name: ClassVar[str] = "truth"
     state_dim: ClassVar[int] = 12
     description: ClassVar[str] = "chief and deputy in ECI, two-body ± J2, osculating Hill output"

@@ -59,10 +59,17 @@ class Guidance(eqx.Module):
     """
 
     every_s: float = eqx.field(static=True, default=100.0)
+    """Seconds between re-plans (> 0, a whole number of control steps)."""
     min_horizon_s: float | None = eqx.field(static=True, default=None)
+    """No re-plan with fewer seconds than this left (the last plan is flown out); None:
+    `every_s`."""
     replan_iterations: int = eqx.field(static=True, default=DEFAULT_REPLAN_ITERATIONS)
+    """Update budget of each re-plan (1 to 1000; default 1, the real-time iteration)."""
     open_loop: bool = eqx.field(static=True, default=False)
+    """Fly the first plan without re-planning (the open-loop baseline, under the same errors)."""
     dt_s: float | None = eqx.field(static=True, default=None)
+    """The control step the schedule is computed with, s; None: the scenario's Δt (give it when Δt
+    is traced)."""
 
     def __check_init__(self):
         for name in ("every_s", "min_horizon_s", "dt_s"):
@@ -100,6 +107,7 @@ class Flight(eqx.Module):
     """One guided flight on the truth plant. Arrays; under `vmap` each gains a batch axis."""
 
     method: str = eqx.field(static=True)
+    """The method flown: the solver's label ("mpsp-rk4", "gmpsp", "sdre", …); static."""
     controls: Float[Array, "N 3"]
     """Thrust acceleration delivered on [t_k, t_k + Δt) after actuation errors, km/s²."""
     commands: Float[Array, "N 3"]
@@ -111,6 +119,7 @@ class Flight(eqx.Module):
     states: Float[Array, "N+1 6"]
     """The true Hill states on the plant at t_k."""
     target: Float[Array, "6"]
+    """X*(t_f), the Hill state to reach (km, km/s)."""
     terminal_error: Float[Array, "6"]
     """X(t_f) − X*(t_f) on the truth plant (km, km/s)."""
     delta_v: Array
@@ -122,6 +131,7 @@ class Flight(eqx.Module):
     plan_status: Array
     """`Status` of the first plan (0 for a feedback controller)."""
     plan_iterations: Array
+    """Updates the first plan took (0 for a feedback controller)."""
     replan_status: Array
     """The worst `Status` over the re-plans (0 without re-plans)."""
     replan_iterations: Array

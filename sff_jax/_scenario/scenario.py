@@ -63,11 +63,17 @@ class ChiefElements:
     """Osculating classical elements of the chief at t = 0 (km, degrees)."""
 
     a_km: float
+    """Semi-major axis a, km (> 0)."""
     e: float
+    """Eccentricity e, 0 ≤ e < 1."""
     i_deg: float = 0.0
+    """Inclination i, degrees."""
     raan_deg: float = 0.0
+    """Right ascension of the ascending node Ω, degrees."""
     argp_deg: float = 0.0
+    """Argument of perigee ω, degrees."""
     nu0_deg: float = 10.0
+    """True anomaly ν at t = 0, degrees."""
 
     def check(self, prefix: str = "chief") -> None:
         """Raise `ScenarioError` on a non-number, a ≤ 0 or e ∉ [0, 1)."""
@@ -90,11 +96,18 @@ class RelativeOrbit:
     dimensionless slopes m, n."""
 
     rho_km: float
+    """ρ: the size of the relative orbit, its radial amplitude (the along-track one is 2ρ), km
+    (≥ 0)."""
     theta_deg: float
+    """θ: the phase at t = 0 (φ = ωt + θ), degrees."""
     a_km: float = 0.0
+    """Radial offset a, km; an orbit with a ≠ 0 drifts along-track at −1.5ωa."""
     b_km: float = 0.0
+    """Along-track offset b, km."""
     m: float = 0.0
+    """Cross-track amplitude in phase with x, z = mρ sin φ + 2nρ cos φ (dimensionless)."""
     n: float = 0.0
+    """Cross-track amplitude in quadrature with x (see `m`; dimensionless)."""
 
     def check(self, prefix: str) -> None:
         """Raise `ScenarioError` on a non-number or ρ < 0."""
@@ -104,6 +117,7 @@ class RelativeOrbit:
             raise ScenarioError(f"{prefix}.rho_km = {self.rho_km}: rho must be >= 0 km")
 
     def params(self) -> RelativeOrbitParams:
+        """The relative orbit as a float64 pytree (θ in radians) for `jit`/`vmap`/`grad`."""
         from sff_jax._scenario.params import RelativeOrbitParams
 
         return RelativeOrbitParams(rho=_f64(self.rho_km), theta=_f64(math.radians(self.theta_deg)),
@@ -118,8 +132,11 @@ class PlantOverride:
     design value."""
 
     a_km: float | None = None
+    """The real chief's semi-major axis, km; None: the design chief's."""
     e: float | None = None
+    """The real chief's eccentricity; None: the design chief's."""
     j2: bool | None = None
+    """Whether the real plant has J2; None: the scenario's `j2`."""
 
 
 @dataclass(frozen=True)
@@ -130,7 +147,9 @@ class Limits:
     commands."""
 
     u_max_km_s2: float
+    """The largest thrust acceleration u_max, km/s² (> 0)."""
     norm: str = "box"
+    """"box" (default): |u_i| ≤ u_max on each Hill axis; "ball": |u| ≤ u_max."""
 
     def check(self) -> None:
         """Raise `ScenarioError` on a non-number, u_max ≤ 0 or an unknown norm."""
@@ -142,6 +161,8 @@ class Limits:
                                 f"{', '.join(repr(n) for n in LIMIT_NORMS)}")
 
     def params(self) -> ControlLimits:
+        """The limit as a pytree: `u_max` a float64 array (a scenario key: differentiable), `norm`
+        static."""
         from sff_jax._scenario.params import ControlLimits
 
         return ControlLimits(u_max=_f64(self.u_max_km_s2), norm=self.norm)
@@ -163,7 +184,10 @@ class Objective:
     axis, |U|₁); default the `[limits]` norm, else `"ball"`."""
 
     cost: str = "energy"
+    """"energy" (default, ½Σ r·Δt|U_k|²) or "fuel" (Σ Δt|U_k|_n)."""
     norm: str | None = None
+    """The fuel cost's norm, "ball" or "box"; None: the `[limits]` norm, else "ball". With limits it
+    must be theirs."""
 
     def check(self, limits: Limits | None = None) -> None:
         """Raise `ScenarioError` on an unknown cost or norm, or a fuel norm other than the
@@ -222,13 +246,24 @@ class Errors:
     JAX PRNG key per run, so a flight is reproducible from its seed."""
 
     nav_r_km: float = 0.0
+    """1σ navigation error of each Hill position component at each guidance instant (white), km."""
     nav_v_km_s: float = 0.0
+    """1σ navigation error of each Hill velocity component at each guidance instant (white),
+    km/s."""
     thrust_scale: float = 0.0
+    """1σ thrust magnitude error, a bias per run (fraction: 0.01 = 1 %)."""
     thrust_noise: float = 0.0
+    """1σ thrust magnitude error drawn anew each control step (fraction)."""
     thrust_pointing_deg: float = 0.0
+    """1σ per Hill axis of the rotation vector that turns each step's thrust off its command,
+    degrees."""
     initial_r_km: float = 0.0
+    """1σ dispersion of each Hill position component of the true initial state about the nominal,
+    km."""
     initial_v_km_s: float = 0.0
+    """1σ dispersion of each Hill velocity component of the initial state, km/s."""
     accel_km_s2: float = 0.0
+    """1σ per Hill axis of a constant unmodelled acceleration per run, km/s²."""
 
     def __post_init__(self):
         for f in dataclasses.fields(self):
@@ -267,21 +302,40 @@ class Scenario:
     """
 
     chief: ChiefElements
+    """The chief's osculating elements at t = 0 (`[chief]`)."""
     initial: RelativeOrbit
+    """The deputy's relative orbit at t = 0 (`[deputy.initial]`)."""
     final: RelativeOrbit
+    """The relative orbit to reach at t_f (`[deputy.final]`), evaluated at t_f."""
     tf_s: float
+    """Transfer time t_f, s (> 0, a whole number of steps `dt_s`)."""
     dt_s: float
+    """Control step Δt, s: the controls are held over each step; N = t_f/Δt."""
     j2: bool = False
+    """J2 on (coefficient `J2_EARTH`) in the plant and the J2-aware models."""
     mu_km3_s2: float = MU_EARTH_KM3_S2
+    """Gravitational parameter μ, km³/s² (the thesis presets use `MU_THESIS_KM3_S2`)."""
     q_weight: float = 1.0
+    """State weight q, Q = q·I₆ (≥ 0; the feedback controllers)."""
     r_weight: float = 1e9
+    """Control weight r, R = r·I₃ (> 0): every method's cost ½∫UᵀRU dt."""
     plant: PlantOverride | None = None
+    """The real plant's chief where it differs from the design chief (`[plant]`, thesis chapter 8);
+    None: the same."""
     allow_subsurface_perigee: bool = False
+    """Accept a chief whose perigee a(1 − e) is below the Earth's radius (refused by default:
+    docs/conventions.md, erratum 9)."""
     limits: Limits | None = None
+    """The thrust limit (`[limits]`); None: unbounded controls."""
     errors: Errors | None = None
+    """The errors a guided flight is flown under (`[errors]`; `sff_jax.fly`, `sff-jax guide`);
+    solves ignore it."""
     objective: Objective = Objective()
+    """What MPSP and G-MPSP minimise (`[objective]`; energy by default)."""
     name: str = "custom"
+    """The scenario's name (a preset's canonical name, or the file's `name`)."""
     notes: str = ""
+    """Free text: what the scenario is and where it comes from."""
 
     def __post_init__(self):
         self.chief.check("chief")

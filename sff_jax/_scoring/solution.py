@@ -16,12 +16,16 @@ class Solution(eqx.Module):
     """A solved transfer. Arrays; under `vmap` every field gains a leading batch axis."""
 
     method: str = eqx.field(static=True)
+    """The method that produced it: the solver's label ("mpsp-rk4", "mpsp-euler", "gmpsp", "lqr",
+    "sdre", …); static, not an array."""
     status: Array
     """`Status` code (int32)."""
     iterations: Array
+    """Updates taken (int32; 1 for the closed-loop methods)."""
     controls: Float[Array, "N 3"]
     """Control history U_k (km/s², Hill frame), held on [t_k, t_k + Δt)."""
     ts: Float[Array, " N+1"]
+    """Grid times t_k = k·Δt, k = 0…N, s."""
     states: Float[Array, "N+1 6"]
     """Trajectory on the model the method used (its prediction), Hill frame."""
     truth_states: Float[Array, "N+1 6"]
@@ -46,6 +50,7 @@ class Solution(eqx.Module):
 
     @property
     def converged(self) -> Array:
+        """Whether `status` is `Status.CONVERGED` (a bool array; batched under `vmap`)."""
         return self.status == Status.CONVERGED
 
     @property
