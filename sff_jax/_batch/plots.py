@@ -5,7 +5,7 @@ import os
 
 import numpy as np
 
-from sff_jax._batch.sweep import AXES
+from sff_jax._batch.axes import AXES
 from sff_jax._batch.sweep_dir import HISTOGRAMS_FILE, MAPS_FILE
 
 MAPPED = (("effort", "effort [km²/s³]"),

@@ -10,6 +10,7 @@ from sff_jax._cli.common import (
     int_at_least,
     print_json,
 )
+from sff_jax._cli.names import MODELS
 from sff_jax._runtime.resources import check_solve_fits
 
 
@@ -69,8 +70,6 @@ def run(args) -> int:
 
 def arguments(p: argparse.ArgumentParser) -> None:
     """`sff-jax bench`: its description and arguments."""
-    from sff_jax._dynamics.model import MODELS
-
     p.description = ("Per-iteration and per-solve times (medians, compile apart) "
                      "with iterations, effort and truth-plant error, on thesis-mpsp-ecc with "
                      "t_f = N s; batches vary the chief's eccentricity.")

@@ -10,6 +10,7 @@ import json
 import math
 import os
 
+from sff_jax._cli.names import DESIGNS, MODELS, POSINGS
 from sff_jax._scenario.presets import DEFAULT_SCENARIO, get_scenario
 from sff_jax._scenario.scenario import Scenario
 from sff_jax._scenario.toml_file import load_scenario
@@ -112,8 +113,6 @@ def add_solver_args(parser: argparse.ArgumentParser,
                      model_default: str = "the most accurate one, truth; j2 or kepler for "
                      "the CasADi peers") -> None:
     """The per-method options shared by `solve`, `sweep` and `grad`."""
-    from sff_jax._dynamics.model import MODELS
-
     parser.add_argument("--model", choices=list(MODELS), default=None,
                         help="model the method optimises on / the closed loop runs on "
                         f"(default: {model_default})")
@@ -127,9 +126,6 @@ def add_solver_args(parser: argparse.ArgumentParser,
 
 def add_controller_args(parser: argparse.ArgumentParser) -> None:
     """The chapter-8 comparison's options, shared by `solve` and `sweep`."""
-    from sff_jax._control.lqr_nn.costate import POSINGS
-    from sff_jax._control.sdre import DESIGNS
-
     parser.add_argument("--design", choices=DESIGNS, default=None,
                         help="sdre: SDC model on the scenario's design chief (nominal, "
                         "default) or on the real plant's chief (plant: full model knowledge)")

@@ -14,6 +14,12 @@ from sff_jax._cli.common import (
     scenario_from_args,
     status_exit,
 )
+from sff_jax._cli.names import (
+    GRAD_OUTPUT_ALIASES,
+    GRAD_OUTPUTS,
+    GRAD_SOLVE_METHODS,
+    SCENARIO_KEYS,
+)
 from sff_jax._runtime.resources import check_solve_fits
 
 
@@ -71,9 +77,6 @@ def run(args) -> int:
 
 def arguments(p: argparse.ArgumentParser) -> None:
     """`sff-jax grad`: its description and arguments."""
-    from sff_jax._autodiff.report import GRAD_SOLVE_METHODS, OUTPUT_ALIASES, OUTPUTS
-    from sff_jax._scenario.keys import SCENARIO_KEYS
-
     p.description = ("Gradient of effort, delta-v or the truth-plant terminal "
                      "error of a solve with respect to scenario-file keys (per the key's own "
                      "unit), implicit at the converged optimum (MPSP/G-MPSP) or through the "
@@ -81,7 +84,7 @@ def arguments(p: argparse.ArgumentParser) -> None:
     p.epilog = EXIT_STATUSES
     p.add_argument("--method", required=True, choices=GRAD_SOLVE_METHODS)
     add_scenario_args(p)
-    p.add_argument("--of", required=True, choices=(*OUTPUTS, *OUTPUT_ALIASES),
+    p.add_argument("--of", required=True, choices=(*GRAD_OUTPUTS, *GRAD_OUTPUT_ALIASES),
                    help="effort [km2/s3], delta_v [km/s] or terminal_position_error [km] "
                         "(truth plant; alias terminal_error)")
     p.add_argument("--wrt", required=True, metavar="KEY[,KEY...]",

@@ -19,6 +19,7 @@ from sff_jax._cli.common import (
     scenario_from_args,
     write_controls_csv,
 )
+from sff_jax._cli.names import MODELS
 
 BUNDLE_RUNS = 20
 """Runs per method drawn in the trajectory bundle (`--plot`)."""
@@ -26,7 +27,6 @@ BUNDLE_RUNS = 20
 
 def guide_arguments(p: argparse.ArgumentParser) -> None:
     """`sff-jax guide`: its description and arguments."""
-    from sff_jax._dynamics.model import MODELS
     from sff_jax._guidance.names import DEFAULT_REPLAN_ITERATIONS, GUIDE_METHODS
     from sff_jax._scenario.scenario import ERROR_KEYS
 

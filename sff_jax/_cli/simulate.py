@@ -3,6 +3,7 @@
 import argparse
 import sys
 
+from sff_jax._cli import names
 from sff_jax._cli.common import (
     EXIT_NOT_CONVERGED,
     EXIT_OK,
@@ -19,7 +20,7 @@ def run(args) -> int:
     import jax.numpy as jnp
     import numpy as np
 
-    from sff_jax._dynamics.model import MODELS
+    from sff_jax._dynamics import model as models
     from sff_jax._dynamics.simulate import (
         MAX_DRIFT_ORBITS,
         drift_orbits,
@@ -29,7 +30,7 @@ def run(args) -> int:
     from sff_jax._scenario.relative_orbit import initial_state, target_state
 
     scenario = scenario_from_args(args)
-    model = MODELS[args.model]
+    model = models.MODELS[args.model]
     params = scenario.params()
     # The truth plant is the real plant (with any [plant] overrides); the other models are the
     # design model the controllers use.
@@ -78,13 +79,11 @@ def run(args) -> int:
 
 def arguments(p: argparse.ArgumentParser) -> None:
     """`sff-jax simulate`: its description and arguments."""
-    from sff_jax._dynamics.model import MODELS
-
     p.description = ("Propagate the deputy's initial state with no control to "
                      "t_f and compare with the final relative orbit X*(t_f).")
     p.epilog = EXIT_STATUSES
     add_scenario_args(p)
-    p.add_argument("--model", choices=list(MODELS), default="truth",
+    p.add_argument("--model", choices=list(names.MODELS), default="truth",
                    help="dynamics model (default truth: the inertial plant)")
     p.add_argument("--json", action="store_true", help="print one JSON document")
     p.set_defaults(func=run)

@@ -4,6 +4,7 @@ plant."""
 import argparse
 import math
 
+from sff_jax._cli import names
 from sff_jax._cli.common import (
     EXIT_STATUSES,
     STATE_LABELS,
@@ -125,17 +126,14 @@ def run(args) -> int:
 
 def arguments(p: argparse.ArgumentParser) -> None:
     """`sff-jax solve`: its description and arguments."""
-    from sff_jax._control.sdc import SDC_FORMS
-    from sff_jax._solve.timed import METHODS
-
     p.description = ("Solve a reconfiguration with one method; every reported "
                      "terminal error is re-simulated on the truth plant.")
     p.epilog = EXIT_STATUSES
-    p.add_argument("--method", required=True, choices=list(METHODS),
-                   help="; ".join(f"{m.name}: {m.description}" for m in METHODS.values()))
+    p.add_argument("--method", required=True, choices=list(names.METHODS),
+                   help="; ".join(f"{name}: {text}" for name, text in names.METHODS.items()))
     add_scenario_args(p)
     add_solver_args(p)
-    p.add_argument("--sdc", choices=SDC_FORMS, default=None,
+    p.add_argument("--sdc", choices=names.SDC_FORMS, default=None,
                    help="SDC factorisation for sdre/fsdre: 1 (thesis Method I, exact on an "
                    "eccentric Keplerian chief; default), 1-j2 (Method I with the J2 SDC model), "
                    "2 (Method II, circular chief) or 2-thesis (Method II as printed, with the "

@@ -17,6 +17,7 @@ from sff_jax._cli.common import (
     print_json,
     scenario_from_args,
 )
+from sff_jax._cli.names import JITTED_METHODS
 
 
 def _wait_for_every_process() -> bool:
@@ -113,10 +114,22 @@ def run(args) -> int:
 
 
 
+def axis_keys_text() -> str:
+    """The sweep axes' keys from their registry (`AXES`), in its order, a section's keys
+    grouped: `chief.{a_km,e,...}, ..., limits.u_max_km_s2`."""
+    from sff_jax._batch.axes import AXES
+
+    groups: dict[str, list[str]] = {}
+    for key in AXES:
+        section, _, name = key.rpartition(".")
+        groups.setdefault(section, []).append(name)
+    return ", ".join(f"{s}.{names[0]}" if len(names) == 1 else f"{s}.{{{','.join(names)}}}"
+                     for s, names in groups.items())
+
+
 def arguments(p: argparse.ArgumentParser) -> None:
     """`sff-jax sweep`: its description and arguments."""
     from sff_jax._batch.sweep_dir import CSV_FILE
-    from sff_jax._solve.timed import METHODS
 
     p.description = ("Solve many variants of a base scenario, one compiled vmapped "
                      "call per chunk, results written chunk by chunk (Parquet) to --out. An "
@@ -125,17 +138,17 @@ def arguments(p: argparse.ArgumentParser) -> None:
                      "normal(mean,std).")
     p.epilog = EXIT_STATUSES
     p.add_argument("--method", required=True,
-                   choices=[m for m, spec in METHODS.items() if spec.jitted])
+                   choices=JITTED_METHODS)
     add_scenario_args(p)
     p.add_argument("--out", required=True, metavar="DIR", help="output directory")
     add_solver_args(p)
     add_controller_args(p)
     p.add_argument("--axis", action="append", metavar="KEY=SPEC",
                    help="sweep the scenario key KEY (repeatable), e.g. "
-                        "--axis deputy.final.rho_km=5:95:7; keys: every numeric chief.*, "
-                        "deputy.initial.*, deputy.final.*, plant.a_km, plant.e, weights.q, "
-                        "weights.r, model.mu_km3_s2. The short flags below are aliases; the "
-                        "Parquet columns are the keys")
+                        "--axis deputy.final.rho_km=5:95:7; keys: " + axis_keys_text() + ". "
+                        "Rows run over the keys in this order, the last one fastest (and "
+                        "model.j2 of --j2 both faster still), whatever the order given. The "
+                        "short flags below are aliases; the Parquet columns are the keys")
     p.add_argument("--e", metavar="SPEC", help="chief eccentricity (= --axis chief.e=SPEC)")
     p.add_argument("--rho-f", dest="rho_f", metavar="SPEC", help="final rho [km]")
     p.add_argument("--theta0", metavar="SPEC", help="initial relative-orbit phase [deg]")
@@ -158,7 +171,9 @@ def arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--success-km", dest="success_km", type=positive_float, default=None,
                    help="success also needs truth terminal position error <= this [km]")
     p.add_argument("--csv", action="store_true", help=f"also write {CSV_FILE} (all rows)")
-    p.add_argument("--plot", action="store_true", help="write figures into --out")
+    p.add_argument("--plot", action="store_true",
+                   help="write figures into --out (needs matplotlib: pip install "
+                        "'sff_jax[plot]')")
     p.add_argument("--distributed", action="store_true",
                    help="start JAX's multi-controller runtime first (JAX_COORDINATOR_ADDRESS, "
                         "JAX_NUM_PROCESSES, JAX_PROCESS_ID, or SLURM/Open MPI detected): each "
