@@ -4,7 +4,9 @@ site_description: >-
   LQR, SDRE, MPSP, G-MPSP and LQR + NN on eccentric chiefs, at large separations, under J2.
 docs_dir: docs
 site_dir: build/site  # build/ is ignored by git
-repo_name: sff_jax
+repo_name: sff-jax/sff_jax
+repo_url: https://github.com/sff-jax/sff_jax
+edit_uri: edit/main/docs/
 
 nav:
   - Home: index.md
@@ -97,6 +99,7 @@ plugins:
             show_bases: true
             show_signature_annotations: true
             separate_signature: true
+            line_length: 80  # wraps signatures: formatted by ruff (or black), in the docs extra
             signature_crossrefs: false
             members_order: source
             filters: ["!^_"]

@@ -12,7 +12,10 @@
   rewrites it.
 - `cli.md`: the marker `<!-- cli-help -->` becomes the `--help` of `sff-jax` and of every
   subcommand, from the parser itself (`sff_jax._cli.main.build_parser`).
-- `api.md`: must document every name of `sff_jax.__all__` (one `::: sff_jax.NAME` each).
+- `api.md`: must document every name of `sff_jax.__all__` (one `::: sff_jax.NAME` each). A
+  constant whose source is an expression rather than its value (`SCENARIO_KEYS`, `PRESETS`,
+  `MODELS`, `ERROR_KEYS`) is rendered with `show_attribute_values: false`, and the marker
+  `<!-- value: NAME -->` below it becomes a table of its actual value (`api_value`).
 - The notebooks in `notebooks/` are added to the site as they are stored (mkdocs-jupyter
   renders them; nothing is executed).
 """
@@ -316,6 +319,35 @@ def preset_table() -> str:
     return "\n".join(out)
 
 
+def api_value(name: str) -> str:
+    """The value of the public constant `sff_jax.NAME` as a Markdown table (api.md)."""
+    import sff_jax
+
+    if name == "SCENARIO_KEYS":
+        out = ["| key | unit | meaning |", "|---|---|---|"]
+        for key in sff_jax.SCENARIO_KEYS:
+            meaning = KEY_TEXT[key][1].replace("|", "\\|") if key in KEY_TEXT else ""
+            out.append(f"| `{key}` | {_unit(key) or '—'} | {meaning} |")
+        return "\n".join(out)
+    if name == "PRESETS":
+        out = ["| name | what it is |", "|---|---|"]
+        out += [f"| `{key}` | {s.notes.replace('|', chr(92) + '|')} |"
+                for key, s in sff_jax.PRESETS.items()]
+        return "\n".join(out + ["", "Their chiefs, deputies, timing and plants: "
+                                "[scenario file, presets](scenario-file.md#presets)."])
+    if name == "MODELS":
+        out = ["| key | value | state | what it is |", "|---|---|---|---|"]
+        out += [f"| `{key}` | `{type(m).__name__}()` | {m.state_dim} | {m.description} |"
+                for key, m in sff_jax.MODELS.items()]
+        return "\n".join(out)
+    if name == "ERROR_KEYS":
+        out = ["| key | value: what its 1σ is |", "|---|---|"]
+        out += [f"| `{key}` | {text} |" for key, text in sff_jax.ERROR_KEYS.items()]
+        return "\n".join(out)
+    log.warning("docs/api.md: no value table for %s (docs/hooks.py, api_value)", name)
+    return ""
+
+
 def cli_reference() -> str:
     """`--help` of `sff-jax` and of every subcommand, as rendered text blocks."""
     from sff_jax._cli.main import build_parser
@@ -415,6 +447,7 @@ def on_page_markdown(markdown, page, config, files):
         markdown = markdown.replace("<!-- cli-help -->", cli_reference())
     elif src == "api.md":
         _check_api(markdown)
+        markdown = re.sub(r"<!-- value: (\w+) -->", lambda m: api_value(m.group(1)), markdown)
     return markdown
 
 
