@@ -1,17 +1,22 @@
 """The package as a user imports it: names on first use from the type stub, float64 whichever of
-JAX and sff_jax comes first, and the CLI's quick commands answering without JAX."""
+JAX and sff_jax comes first, the CLI's quick commands answering without JAX, and the release
+records (CHANGELOG.md, CITATION.cff) agreeing with the version."""
 
 import ast
+import re
 import subprocess
 import sys
+import tomllib
 from pathlib import Path
 
 import pytest
+import yaml
 
 import sff_jax as sj
 from sff_jax._cli.main import COMMANDS, build_parser
 
 STUB = Path(sj.__file__).with_suffix(".pyi")
+ROOT = Path(__file__).resolve().parents[1]
 
 
 def _python(code: str) -> str:
@@ -72,3 +77,28 @@ def test_a_command_built_alone_is_the_command_built_with_the_rest():
 
     for name in COMMANDS:
         assert command_help(build_parser(only=name), name) == command_help(full, name), name
+
+
+def test_changelog_citation_and_version_agree():
+    """CHANGELOG.md follows Keep a Changelog: `[Unreleased]` first, then one `## [X.Y.Z] - date`
+    section per version, newest first, the package's own version among them; CITATION.cff
+    states that version and its date."""
+    text = (ROOT / "CHANGELOG.md").read_text(encoding="utf-8")
+    headings = re.findall(r"^## (.*)$", text, re.M)
+    assert headings[0] == "[Unreleased]", headings[0]
+    versions = []
+    for heading in headings[1:]:
+        m = re.fullmatch(r"\[(\d+)\.(\d+)\.(\d+)\] - (\d{4}-\d{2}-\d{2})", heading)
+        assert m, f"CHANGELOG.md: {heading!r} is not '[X.Y.Z] - YYYY-MM-DD'"
+        versions.append((tuple(map(int, m.groups()[:3])), m.group(4)))
+    assert versions == sorted(versions, reverse=True), "versions not newest first"
+    dates = {".".join(map(str, v)): date for v, date in versions}
+    assert sj.__version__ in dates, f"CHANGELOG.md has no section for {sj.__version__}"
+    for section in re.split(r"^## ", text, flags=re.M)[1:]:
+        for sub in re.findall(r"^### (.*)$", section, re.M):
+            assert sub in ("Added", "Changed", "Deprecated", "Removed", "Fixed", "Security"), sub
+    cff = yaml.safe_load((ROOT / "CITATION.cff").read_text(encoding="utf-8"))
+    assert str(cff["version"]) == sj.__version__
+    assert str(cff["date-released"]) == dates[sj.__version__]
+    urls = tomllib.loads((ROOT / "pyproject.toml").read_text(encoding="utf-8"))["project"]["urls"]
+    assert cff["repository-code"] == urls["Repository"]
