@@ -92,6 +92,8 @@ plugins:
         python:
           paths: [.]
           options:
+            extensions:
+              - docs/griffe_values.py:FieldDefaults  # fields show their defaults, not eqx.field(...)
             docstring_style: null
             show_root_heading: true
             show_root_full_path: true
@@ -112,6 +114,7 @@ hooks:
 
 exclude_docs: |
   hooks.py
+  griffe_values.py
 
 watch:
   - sff_jax

@@ -13,6 +13,7 @@ import subprocess
 import sys
 import tokenize
 import tomllib
+from html.parser import HTMLParser
 from pathlib import Path
 
 import jsonschema
@@ -133,10 +134,69 @@ def test_site_builds_strict(tmp_path):
     assert "--scenario-file" in cli
     for notebook in sorted((ROOT / "notebooks").glob("*.ipynb")):
         assert (site / "notebooks" / notebook.stem / "index.html").is_file(), notebook.name
-    assert "sff_jax.solve" in (site / "api" / "index.html").read_text(encoding="utf-8")
+    api = (site / "api" / "index.html").read_text(encoding="utf-8")
+    assert "sff_jax.solve" in api
+    assert not _empty_members(api), f"API members rendered with no text: {_empty_members(api)}"
+    for internal in ("run", "map_chiefs", "forward_states", "solve", "feedback", "label"):
+        assert f'id="sff_jax.MPSP.{internal}"' not in api, internal  # internals are not shown
+    assert 'id="sff_jax.MPSP.max_iter"' in api  # the inherited options are
+    assert "eqx.field(" not in api  # fields show their defaults (docs/griffe_values.py)
+    for value in ("thesis-mpsp-ecc", "deputy.final.rho_km", "InertialTruth()", "nav_r_km"):
+        assert value in api  # PRESETS, SCENARIO_KEYS, MODELS, ERROR_KEYS as value tables
     keys = (site / "scenario-file" / "index.html").read_text(encoding="utf-8")
     for key in ("u_max_km_s2", "allow_subsurface_perigee", "mu_km3_s2", "thesis-lqrnn"):
         assert key in keys
+
+
+class _ApiObjects(HTMLParser):
+    """Each object mkdocstrings renders (`div.doc-object`) with the text of its own body: what
+    its `div.doc-contents` holds outside its members, its signature and its "Bases:" line."""
+
+    VOID = {"br", "img", "hr", "meta", "link", "input", "wbr"}
+
+    def __init__(self):
+        super().__init__()
+        self.stack, self.objects, self.open = [], [], []
+
+    def handle_starttag(self, tag, attrs):
+        if tag in self.VOID:
+            return
+        attrs = dict(attrs)
+        classes = (attrs.get("class") or "").split()
+        role = next((r for r in ("doc-object", "doc-contents", "doc-children", "doc-signature",
+                                 "doc-class-bases", "doc-heading") if r in classes), None)
+        if role == "doc-object":
+            self.objects.append({"id": None, "text": ""})
+            self.open.append(self.objects[-1])
+        if role == "doc-heading" and self.open and self.open[-1]["id"] is None:
+            self.open[-1]["id"] = attrs.get("id")
+        self.stack.append((tag, role))
+
+    def handle_endtag(self, tag):
+        if tag in self.VOID:
+            return
+        while self.stack:
+            t, role = self.stack.pop()
+            if role == "doc-object":
+                self.open.pop()
+            if t == tag:
+                break
+
+    def handle_data(self, data):
+        roles = [r for _, r in self.stack if r]
+        if "doc-object" not in roles:
+            return
+        inner = roles[len(roles) - roles[::-1].index("doc-object"):]
+        if inner[:1] == ["doc-contents"] and len(inner) == 1:
+            self.open[-1]["text"] += data
+
+
+def _empty_members(html: str) -> list[str]:
+    """The API objects whose body has no text of their own (no docstring)."""
+    parser = _ApiObjects()
+    parser.feed(html)
+    return [o["id"] for o in parser.objects
+            if not re.sub(r"Bases:\s*[\w., ]*", "", o["text"]).strip()]
 
 
 def _schema() -> dict:
