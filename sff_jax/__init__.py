@@ -3,7 +3,10 @@
 Importing `sff_jax` turns on JAX's float64 mode (`jax_enable_x64`): every computation in this
 package is float64 and position errors of 1e-9 km must be representable. This is announced here
 and in docs/runtime.md because it is process-wide. It also asks XLA:CPU to compile small loops as
-single functions and to prefer 512-bit vectors (opt out with `SFF_JAX_KEEP_XLA_FLAGS=1`).
+single functions and to prefer 512-bit vectors (opt out with `SFF_JAX_KEEP_XLA_FLAGS=1`), and
+turns on JAX's persistent compilation cache in `~/.cache/sff_jax/xla`, so a second process
+loads the programs the first compiled (`SFF_JAX_CACHE_DIR=DIR` moves it, `SFF_JAX_CACHE_DIR=off`
+turns it off; docs/runtime.md, compiled programs are kept on disk).
 
 The public API is what `__all__` lists, grouped as docs/api.md groups it: solving, models and
 simulation, scenarios, orbits and constants, control building blocks, gradients, sweeps. The
@@ -23,6 +26,7 @@ import sys as _sys
 from importlib import import_module as _import_module
 from pathlib import Path as _Path
 
+from sff_jax._runtime.compile_cache import default_compilation_cache as _default_cache
 from sff_jax._runtime.xla_flags import configure_xla_flags as _configure_xla_flags
 from sff_jax._version import __version__ as __version__
 
@@ -52,6 +56,7 @@ def _read_stub() -> tuple[dict[str, tuple[str, str]], list[str]]:
 
 _configure_xla_flags()
 _enable_float64()
+_default_cache()
 _WHERE, __all__ = _read_stub()
 
 

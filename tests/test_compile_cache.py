@@ -67,3 +67,88 @@ def test_cache_directory_rules(tmp_path):
     for off in ("off", "OFF", "0", "", "none"):
         assert compilation_cache_dir({"SFF_JAX_CACHE_DIR": off}) is None
     assert compilation_cache_dir({}).endswith(os.path.join(".cache", "sff_jax", "xla"))
+
+
+_IMPORT_PROBE = """
+import os, sys, sff_jax
+before = "jax" in sys.modules
+import jax
+print(before, jax.config.jax_compilation_cache_dir)
+"""
+
+
+@pytest.mark.parametrize("setting", ["dir", "off"])
+def test_import_turns_the_cache_on_without_importing_jax(tmp_path, setting):
+    env = {k: v for k, v in os.environ.items() if k != "JAX_COMPILATION_CACHE_DIR"}
+    env["SFF_JAX_CACHE_DIR"] = str(tmp_path / "xla") if setting == "dir" else "off"
+    out = subprocess.run([sys.executable, "-c", _IMPORT_PROBE], env=env, capture_output=True,
+                         text=True, timeout=300)
+    assert out.returncode == 0, out.stderr
+    jax_before, directory = out.stdout.split()
+    assert jax_before == "False"
+    assert directory == (str(tmp_path / "xla") if setting == "dir" else "None")
+
+
+# A second process loads the eager solve's programs whole: it traces nothing, and it solves
+# exactly as the first. MPSP and G-MPSP share one compiled truth re-simulation.
+_STORE_PROBE = """
+import json, sys
+from jax._src import monitoring
+import sff_jax as sj
+
+def name(kw):
+    return str(kw.get("fun_name")).removeprefix("jit(").removesuffix(")")
+
+traced = []
+monitoring.register_event_duration_secs_listener(
+    lambda event, duration, **kw: traced.append(name(kw))
+    if event == "/jax/core/compile/jaxpr_trace_duration" else None)
+compiled = []
+monitoring.register_event_duration_secs_listener(
+    lambda event, duration, **kw: compiled.append(name(kw))
+    if event == "/jax/core/compile/backend_compile_duration" else None)
+scenario = sj.get_scenario("thesis-mpsp-ecc").replace(dt_s=20.0)
+rows = []
+for solver in (sj.MPSP(scheme="euler", max_iter=3), sj.GMPSP(max_iter=2)):
+    s = sj.solve(scenario, solver, model="kepler")
+    rows.append([int(s.status), float(s.effort), s.terminal_error.tolist(), s.method])
+print(json.dumps({"rows": rows, "traced": traced, "compiled": compiled}))
+"""
+
+
+def test_eager_solve_programs_are_stored_whole(tmp_path):
+    env = {k: v for k, v in os.environ.items() if k != "JAX_COMPILATION_CACHE_DIR"}
+    env["SFF_JAX_CACHE_DIR"] = str(tmp_path / "xla")
+
+    def run():
+        out = subprocess.run([sys.executable, "-c", _STORE_PROBE], env=env,
+                             capture_output=True, text=True, timeout=600)
+        assert out.returncode == 0, out.stderr
+        return json.loads(out.stdout)
+
+    first = run()
+    assert first["compiled"].count("verify") == 1, first["compiled"]  # shared by both
+    assert {"solve_mpsp", "solve_gmpsp"} <= set(first["compiled"])
+    stored = sorted(p.name.split("-")[0] for p in (tmp_path / "xla" / "programs").iterdir())
+    assert stored == ["solve_gmpsp", "solve_mpsp", "verify"]
+    second = run()
+    assert second["rows"] == first["rows"]
+    assert not {"solve_mpsp", "solve_gmpsp", "verify"} & set(second["traced"]), second["traced"]
+    # a damaged file is compiled afresh and replaced
+    victim = next((tmp_path / "xla" / "programs").glob("solve_mpsp-*"))
+    victim.write_bytes(b"not a program")
+    third = run()
+    assert third["rows"] == first["rows"] and "solve_mpsp" in third["compiled"]
+    assert victim.stat().st_size > 1000
+
+
+def test_a_user_model_is_not_stored(tmp_path):
+    from sff_jax._runtime.program_store import _storable_types
+
+    class Mine(sj.Model):
+        def field(self, chief, x, U, params):
+            return x
+
+    assert _storable_types((sj.MPSP(), sj.get_model("truth"), "lqr"))
+    assert not _storable_types((sj.MPSP(), Mine(), "lqr"))
+    assert not _storable_types((sj.MPSP(), lambda x: x))

@@ -107,28 +107,46 @@ def score(method: str, params: ScenarioParams, controls, states, status, iterati
     return with_truth_states(solution, truth_states)
 
 
-def with_truth_states(solution: Solution, truth_states, success=True) -> Solution:
-    """`solution` with its truth-plant fields from `truth_states` (N+1, 6): the terminal error
-    and %ρ_e, and the status `failed` unless the simulation succeeded (`success`), `diverged`
-    if its final state is not finite."""
-    status = jnp.where(success, solution.status, Status.FAILED)
+def truth_fields(controls, target, status, truth_states, success=True) -> tuple:
+    """The truth-plant fields of a solution from its re-simulated `truth_states` (N+1, 6):
+    (status, truth_states, terminal_error, rho_error_pct), the status `failed` unless the
+    simulation succeeded (`success`), `diverged` if its final state is not finite."""
+    del controls
+    status = jnp.where(success, status, Status.FAILED)
     status = jnp.where(jnp.all(jnp.isfinite(truth_states[-1])), status, Status.DIVERGED)
     final = truth_states[-1]
+    return (status.astype(jnp.int32), truth_states, final - target,
+            rho_error_pct(final, target))
+
+
+def with_truth_fields(solution: Solution, fields: tuple) -> Solution:
+    """`solution` with the four truth-plant fields of `truth_fields` in place."""
     return eqx.tree_at(
         lambda s: (s.status, s.truth_states, s.terminal_error, s.rho_error_pct), solution,
-        (status.astype(jnp.int32), truth_states, final - solution.target,
-         rho_error_pct(final, solution.target)))
+        fields)
+
+
+def with_truth_states(solution: Solution, truth_states, success=True) -> Solution:
+    """`solution` with its truth-plant fields from `truth_states` (N+1, 6) (`truth_fields`)."""
+    return with_truth_fields(solution, truth_fields(solution.controls, solution.target,
+                                                    solution.status, truth_states, success))
+
+
+def resimulated_fields(controls, target, status, params: ScenarioParams, plant) -> tuple:
+    """Re-simulate `controls` (N, 3) on `plant` from the scenario's initial state with the real
+    plant's chief (`params.plant`): the truth fields of a solution with this `target` and
+    solver `status` (`truth_fields`). A function of arrays and the plant alone, so one compiled
+    program serves every method of a process (`sff_jax._solve.programs`)."""
+    truth = simulate(plant, params.plant, initial_state(params), controls, params.dt,
+                     throw=False)
+    return truth_fields(controls, target, status, truth.states, truth.success)
 
 
 def verify_solution(solution: Solution, params: ScenarioParams, plant=None) -> Solution:
-    """Re-simulate `solution.controls` on `plant` (default the inertial truth) from the
-    scenario's initial state with the real plant's chief (`params.plant`), and fill in the
-    truth fields (`with_truth_states`): what `score` does unless `verify=False`.
-
-    The re-simulation is `simulate`, compiled once per plant and N: an eager `sff_jax.solve`
-    of MPSP or G-MPSP compiles its solver without it and calls this, so every such solve in
-    a process shares one compiled re-simulation (under an outer `jit` it is inlined)."""
+    """Re-simulate `solution.controls` on `plant` (default the inertial truth) and fill in the
+    truth fields (`resimulated_fields`): what `score` does unless `verify=False`. An eager
+    `sff_jax.solve` of MPSP or G-MPSP compiles its solver without it and runs it as a program
+    of its own, shared by every method of the process (under an outer `jit` it is inlined)."""
     plant = MODELS["truth"] if plant is None else plant
-    truth = simulate(plant, params.plant, initial_state(params), solution.controls, params.dt,
-                     throw=False)
-    return with_truth_states(solution, truth.states, truth.success)
+    return with_truth_fields(solution, resimulated_fields(
+        solution.controls, solution.target, solution.status, params, plant))

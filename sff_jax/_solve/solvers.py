@@ -34,7 +34,7 @@ from sff_jax._dynamics.model import Model, default_plant, get_model, is_builtin
 from sff_jax._scenario.params import ObjectiveParams, ScenarioParams
 from sff_jax._scenario.relative_orbit import initial_state
 from sff_jax._scenario.scenario import Scenario
-from sff_jax._scoring.solution import Solution, score, verify_solution
+from sff_jax._scoring.solution import Solution, score
 from sff_jax._static_programming.gmpsp import (
     ADJOINT,
     FORWARD,
@@ -374,24 +374,19 @@ def default_model_name(solver: AbstractSolver, params) -> str:
     return "truth"
 
 
-def verifies_apart(solver: AbstractSolver) -> bool:
-    """Whether an eager solve by `solver` compiles without the truth re-simulation and runs
-    it as a program of its own (`verify_solution`, compiled once per plant and N and shared by
-    every such solve of the process): MPSP and G-MPSP, whose solver programs are the large
-    ones. `solve` does so outside `jit`, `vmap` and `grad`; the CLI's timed solve always."""
-    return solver.iterative
-
-
 def _traced(tree) -> bool:
     """Whether any leaf of `tree` is a JAX tracer (the call is inside jit, vmap or grad)."""
     return any(isinstance(leaf, jax.core.Tracer) for leaf in jax.tree.leaves(tree))
 
 
-@eqx.filter_jit
-def _compiled_solve(params, solver, model, guess, adjoint, verify):
-    """One compiled program per (solver, model structure, guess kind, adjoint, verify, N):
-    called eagerly it compiles once and is cached; under an outer `jit` it is inlined."""
+def _solve_body(params, solver, model, guess, adjoint, verify):
+    """The program of a solve, one per (solver, model structure, guess kind, adjoint, verify,
+    N): compiled once eagerly (`sff_jax._solve.programs`), inlined under an outer `jit`
+    (`_compiled_solve`)."""
     return solver.solve(params, model, guess=guess, adjoint=adjoint, verify=verify)
+
+
+_compiled_solve = eqx.filter_jit(_solve_body)
 
 
 def solve(params: ScenarioParams | Scenario, solver: AbstractSolver, *,
@@ -439,11 +434,12 @@ def solve(params: ScenarioParams | Scenario, solver: AbstractSolver, *,
     else:
         if isinstance(params, Scenario):
             params = params.params()
-        # Traced (jit, vmap, grad), the re-simulation is inlined (`verifies_apart`).
-        apart = verify and verifies_apart(solver) and not _traced((params, model, guess))
-        solution = _compiled_solve(params, solver, model, guess, adjoint, verify and not apart)
-        if apart:
-            solution = verify_solution(solution, params, default_plant(model))
+        if _traced((params, model, guess)):  # jit, vmap, grad: inlined into the caller's
+            solution = _compiled_solve(params, solver, model, guess, adjoint, verify)
+        else:  # compiled once, kept whole in the cache, the re-simulation a program apart
+            from sff_jax._solve.programs import eager_solve
+
+            solution = eager_solve(_solve_body, params, solver, model, guess, adjoint, verify)
     if throw:
         solution = eqx.error_if(solution, solution.status != Status.CONVERGED,
                                 f"the {solver.method} solve did not converge")

@@ -8,9 +8,9 @@ from collections.abc import Callable
 import jax
 import numpy as np
 
-from sff_jax._dynamics.model import default_plant, get_model
+from sff_jax._dynamics.model import get_model
 from sff_jax._scenario.scenario import Scenario
-from sff_jax._scoring.solution import Solution, verify_solution
+from sff_jax._scoring.solution import Solution
 from sff_jax._solve.solvers import (
     FATROP,
     GMPSP,
@@ -23,7 +23,6 @@ from sff_jax._solve.solvers import (
     FiniteSDRE,
     default_model_name,
     solve,
-    verifies_apart,
 )
 
 
@@ -102,45 +101,52 @@ class Timed:
     wall_s: float
 
 
+def _prepared(scenario: Scenario, method: str, max_iter: int | None = None, **options):
+    """The eager solve of `scenario` by CLI `method`, traced and lowered (`PreparedSolve`)."""
+    from sff_jax._solve.programs import PreparedSolve
+    from sff_jax._solve.solvers import DEFAULT_ADJOINT, _solve_body
+
+    solver, model, guess = method_solver(method, max_iter=max_iter, **options)
+    model = get_model(model or default_model(method, scenario))
+    return PreparedSolve(_solve_body, scenario.params(), solver, model, guess,
+                         DEFAULT_ADJOINT, True)
+
+
+def precompile(scenario: Scenario, methods) -> float:
+    """Trace the solves of `scenario` by every jitted method of `methods` (CLI names), then
+    compile their programs side by side, the truth re-simulation once for all (`compare`).
+    **Returns:** the wall time, s."""
+    from sff_jax._solve.programs import precompile as compile_together
+
+    t0 = time.perf_counter()
+    compile_together([_prepared(scenario, m) for m in dict.fromkeys(methods)
+                      if METHODS[m].jitted])
+    return time.perf_counter() - t0
+
+
 def solve_timed(scenario: Scenario, method: str = "lqr", *, max_iter: int | None = None,
                 on_phase: Callable[[str], None] | None = None, **options) -> Timed:
     """`solve` of `scenario` with CLI `method` (a key of `METHODS`) and its options (`model`,
-    `sdc`, `scheme`, `guess`, …; `max_iter` bounds MPSP/G-MPSP), compile and run timed apart.
-    `on_phase(name)` is told each phase as it starts ("compiling", "solving")."""
+    `sdc`, `scheme`, `guess`, …; `max_iter` bounds MPSP/G-MPSP), compile and run timed apart
+    (`compile_s`: tracing, lowering and compiling, or loading the stored program; 0 when this
+    process has it already). `on_phase(name)` is told each phase as it starts ("compiling",
+    "solving")."""
     phase = on_phase or (lambda name: None)
-    solver, model, guess = method_solver(method, max_iter=max_iter, **options)
     if not METHODS[method].jitted:
+        solver, model, _ = method_solver(method, max_iter=max_iter, **options)
         phase("solving")
         t0 = time.perf_counter()
         solution = jax.block_until_ready(solve(scenario, solver, model=model))
         return Timed(solution=solution, compile_s=float("nan"),
                      wall_s=time.perf_counter() - t0)
-    params = scenario.params()
-    model = model or default_model(method, scenario)
-    apart = verifies_apart(solver)  # shared by every solve of the same N (`compare`)
-
-    def run(p):
-        return solve(p, solver, model=model, guess=guess, verify=not apart)
-
-    run.__name__ = f"solve_{method.replace('-', '_')}"  # names the compiled program
     phase("compiling")
     t0 = time.perf_counter()
-    compiled = jax.jit(run).lower(params).compile()
-    if apart:
-        plant = default_plant(get_model(model))
-        verify = _VERIFY.lower(compiled.out_info, params, plant).compile()
+    prepared = _prepared(scenario, method, max_iter, **options).compile()
     t1 = time.perf_counter()
     phase("solving")
-    solution = compiled(params)
-    if apart:
-        solution = verify(solution, params)
-    solution = jax.block_until_ready(solution)
+    solution = jax.block_until_ready(prepared.run())
     t2 = time.perf_counter()
     return Timed(solution=solution, compile_s=t1 - t0, wall_s=t2 - t1)
-
-
-_VERIFY = jax.jit(verify_solution, static_argnums=2)
-"""The truth re-simulation of a CLI solve (built-in models: the plant is hashable)."""
 
 
 def history_rows(solution: Solution) -> list[dict]:
