@@ -2,6 +2,7 @@
 one line on stderr, every `--help` without JAX, Ctrl-C exit 130, and the gradient check's
 steps scaled to each key."""
 
+import json
 import re
 import subprocess
 import sys
@@ -78,3 +79,60 @@ def test_sweep_help_lists_every_axis_key(monkeypatch, capsys):
         keys += [f"{section}.{n}" for n in names.rstrip("}").split(",")] if names else [item]
     assert keys == list(AXES)
     assert "limits.u_max_km_s2" in keys
+
+
+def _bounded_file(tmp_path, u_max=0.003) -> str:
+    """thesis-mpsp-ecc at t_f = 100 s (N = 100) with a box limit at ~80 % of its unbounded
+    peak (3.7e-3 km/s²): the limit is active, so the effort depends on u_max."""
+    from sff_jax._scenario.presets import get_scenario
+    from sff_jax._scenario.scenario import Limits
+    from sff_jax._scenario.toml_file import scenario_to_toml
+
+    scenario = get_scenario("thesis-mpsp-ecc").replace(tf_s=100.0, limits=Limits(u_max, "box"))
+    path = tmp_path / "bounded.toml"
+    path.write_text(scenario_to_toml(scenario), encoding="utf-8")
+    return str(path)
+
+
+GRAD_U_MAX = ["grad", "--method", "mpsp", "--model", "hcw", "--of", "effort",
+              "--wrt", "limits.u_max_km_s2", "--check", "--json"]
+
+
+def test_grad_check_steps_scale_with_the_key_and_a_failed_check_exits_1(tmp_path, capsys,
+                                                                       monkeypatch):
+    """A fixed step of 1e-4 is 3 % of u_max = 3e-3 km/s² (29 % of the issue's 3.4e-4) and
+    the check reported the right gradient as 3 % (92 %) wrong with exit 0. The step is now
+    1e-4 of the key's value; a check that fails (forced here by the old fixed step) exits 1."""
+    argv = [*GRAD_U_MAX, "--scenario-file", _bounded_file(tmp_path)]
+    assert main(argv) == 0
+    out, err = capsys.readouterr()
+    record = json.loads(out)
+    assert record["converged"]
+    assert record["finite_difference_steps"]["limits.u_max_km_s2"] == pytest.approx(3e-7)
+    assert record["relative_error"]["limits.u_max_km_s2"] < 1e-6
+    assert record["check_passed"]
+    assert "grad mpsp on thesis-mpsp-ecc: compiling" in err  # progress on stderr
+    assert "finite differences" in err
+
+    import sff_jax._cli.grad as grad_cli
+
+    monkeypatch.setattr(grad_cli, "check_steps", lambda values: dict.fromkeys(values, 1e-4))
+    assert main([*argv, "--quiet"]) == grad_cli.EXIT_CHECK_FAILED == 1
+    out, err = capsys.readouterr()
+    assert json.loads(out)["relative_error"]["limits.u_max_km_s2"] > 1e-2
+    lines = err.strip().splitlines()  # --quiet: no progress, the one line of the failure
+    assert len(lines) == 1 and lines[0].startswith("sff-jax: the gradient check failed: ")
+    assert "for limits.u_max_km_s2, above 0.0001" in lines[0]
+
+
+def test_grad_unrolled_with_limits_is_refused(tmp_path, capsys):
+    _refused(capsys, ["grad", "--method", "mpsp", "--of", "effort", "--wrt", "chief.e",
+                      "--mode", "unrolled", "--iterations", "2",
+                      "--scenario-file", _bounded_file(tmp_path)],
+             "--mode unrolled: a scenario with [limits] is not supported")
+
+
+@pytest.mark.parametrize(("wrt", "fragment"), [("chief.e,chief.e", "chief.e given twice"),
+                                               ("chief.e,,weights.q", "an empty key")])
+def test_grad_wrt_refuses_a_key_twice_or_empty(capsys, wrt, fragment):
+    _refused(capsys, ["grad", "--method", "mpsp", "--of", "effort", "--wrt", wrt], fragment)
