@@ -136,3 +136,13 @@ def test_grad_unrolled_with_limits_is_refused(tmp_path, capsys):
                                                ("chief.e,,weights.q", "an empty key")])
 def test_grad_wrt_refuses_a_key_twice_or_empty(capsys, wrt, fragment):
     _refused(capsys, ["grad", "--method", "mpsp", "--of", "effort", "--wrt", wrt], fragment)
+
+
+@pytest.mark.parametrize(("argv", "fragment"), [
+    (["compare", "--methods", ",mpsp"], "an empty entry"),
+    (["compare", "--methods", "mpsp,,gmpsp"], "an empty entry"),
+    (["bench", "--methods", "mpsp,"], "an empty entry"),
+    (["bench", "--limit-fraction", "0.5"], "--limit-fraction sets the bounded problems' u_max"),
+])
+def test_method_lists_and_bench_limit_fraction_refused(capsys, argv, fragment):
+    _refused(capsys, argv, fragment)

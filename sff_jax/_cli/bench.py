@@ -7,11 +7,15 @@ from sff_jax._cli.common import (
     EXIT_OK,
     UsageError,
     check_objective,
+    comma_list,
     int_at_least,
     print_json,
 )
 from sff_jax._cli.names import MODELS
 from sff_jax._runtime.resources import check_solve_fits
+
+DEFAULT_LIMIT_FRACTION = 0.8
+"""`--limit-fraction`'s default: u_max at 80 % of the unbounded MPSP-RK4 peak."""
 
 
 def _int_list(flag: str, text: str) -> list[int]:
@@ -27,14 +31,7 @@ def _int_list(flag: str, text: str) -> list[int]:
 def run(args) -> int:
     from sff_jax._batch.bench import BENCH_METHODS, format_bench, run_bench
 
-    methods = [m.strip() for m in args.methods.split(",") if m.strip()]
-    if not methods:
-        raise UsageError(f"--methods {args.methods!r}: give at least one method (choose from "
-                         f"{', '.join(BENCH_METHODS)})")
-    for m in methods:
-        if m not in BENCH_METHODS:
-            raise UsageError(f"--methods: unknown method {m!r} (choose from "
-                             f"{', '.join(BENCH_METHODS)})")
+    methods = comma_list("--methods", args.methods, BENCH_METHODS)
     batches = _int_list("--batch", args.batch)
     ns = _int_list("--N", args.N)
     for m in methods:
@@ -42,8 +39,13 @@ def run(args) -> int:
             for batch in {1, max(batches)}:
                 check_solve_fits(m.removesuffix("-euler"), n, None if batch == 1 else batch,
                                  what=f"bench {m} at --N {n} and --batch {batch}")
-    if not 0 < args.limit_fraction:
-        raise UsageError(f"--limit-fraction {args.limit_fraction}: must be > 0")
+    if args.limit_fraction is not None and args.limits is None:
+        raise UsageError("--limit-fraction sets the bounded problems' u_max: give it with "
+                         "--limits box or --limits ball")
+    limit_fraction = DEFAULT_LIMIT_FRACTION if args.limit_fraction is None else \
+        args.limit_fraction
+    if not 0 < limit_fraction:
+        raise UsageError(f"--limit-fraction {limit_fraction}: must be > 0")
     objective = None
     if args.objective == "fuel" or args.norm is not None:
         from sff_jax._scenario.scenario import Objective
@@ -58,7 +60,7 @@ def run(args) -> int:
         objective = Objective("fuel", args.norm)
     report = run_bench(methods, batches, ns, repeats=args.repeats, model=args.model,
                        progress=lambda msg: print(msg, file=sys.stderr, flush=True),
-                       limits=args.limits, limit_fraction=args.limit_fraction,
+                       limits=args.limits, limit_fraction=limit_fraction,
                        objective=objective)
     if args.json:
         print_json(report)
@@ -87,8 +89,9 @@ def arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--limits", choices=["box", "ball"], default=None,
                    help="bounded problems: each scenario's u_max at --limit-fraction of its "
                    "unbounded MPSP-RK4 peak, in this norm (default: unbounded)")
-    p.add_argument("--limit-fraction", type=float, default=0.8,
-                   help="u_max as a fraction of the unbounded peak (default 0.8)")
+    p.add_argument("--limit-fraction", type=float, default=None,
+                   help="with --limits: u_max as a fraction of the unbounded peak (default "
+                        f"{DEFAULT_LIMIT_FRACTION:g})")
     p.add_argument("--objective", choices=("energy", "fuel"), default=None,
                    help="fuel: every method solves the minimum-fuel problem, and MPSP and "
                    "G-MPSP the energy one too, for the ratio (docs/fuel.md)")

@@ -149,6 +149,21 @@ def scenario_from_args(args) -> Scenario:
     return scenario.replace(objective=objective)
 
 
+def comma_list(flag: str, text: str, choices) -> list[str]:
+    """The comma-separated names of `flag` (e.g. `--methods mpsp,gmpsp`), each one of
+    `choices`; an empty entry (`,mpsp`, `mpsp,,gmpsp`) or none at all is refused."""
+    names = [m.strip() for m in text.split(",")]
+    if not any(names):
+        raise UsageError(f"{flag} {text!r}: give at least one method (choose from "
+                         f"{', '.join(choices)})")
+    if not all(names):
+        raise UsageError(f"{flag} {text!r}: an empty entry (a stray comma?)")
+    for m in names:
+        if m not in choices:
+            raise UsageError(f"{flag}: unknown method {m!r} (choose from {', '.join(choices)})")
+    return names
+
+
 def check_objective(method: str, scenario) -> None:
     """Refuse (exit 2, naming the key) a fuel objective for a method that has none
     (`scenario`: a `Scenario` or its `Objective`)."""

@@ -8,6 +8,7 @@ from sff_jax._cli.common import (
     UsageError,
     add_scenario_args,
     check_objective,
+    comma_list,
     print_json,
     scenario_from_args,
     status_exit,
@@ -21,14 +22,8 @@ def run(args) -> int:
     from sff_jax._solve.timed import METHODS, PEERS, default_model, solve_timed
 
     scenario = scenario_from_args(args)
-    methods = [m.strip() for m in args.methods.split(",") if m.strip()]
-    if not methods:
-        raise UsageError(f"--methods {args.methods!r}: give at least one method (choose from "
-                         f"{', '.join(METHODS)})")
+    methods = comma_list("--methods", args.methods, METHODS)
     for m in methods:
-        if m not in METHODS:
-            raise UsageError(f"--methods: unknown method {m!r} (choose from "
-                             f"{', '.join(METHODS)})")
         check_solve_fits(m, scenario.n_steps)
         check_objective(m, scenario)
     if peers := [m for m in methods if m in PEERS]:
