@@ -124,6 +124,28 @@ def test_step_jacobians_match_central_differences_of_the_step(model):
             np.testing.assert_allclose(ours, fd, rtol=0, atol=1e-9 * np.abs(fd).max())
 
 
+def test_truth_stage_loop_jacobians_equal_the_unrolled_steps():
+    """The inertial truth's step Jacobians go through the RK4 stages as a loop (one copy of the
+    field's derivative in the program, `STAGE_LOOP_MODELS`): the same as `jax.jacfwd` of the
+    unrolled `step`, and the looped step itself is the step."""
+    from sff_jax._dynamics.discrete import STAGE_LOOP_MODELS
+
+    params = sj.get_scenario("thesis-mpsp-ecc").replace(tf_s=400.0).params()
+    fmap = sj.DiscreteMap(sj.get_model("truth"), "rk4")
+    assert type(fmap.model) in STAGE_LOOP_MODELS
+    dyn, dt = params.dynamics, params.dt
+    x0 = fmap.model.initial_state(sj.initial_state(params), dyn)
+    U = 1e-6 * jnp.sin(jnp.arange(3 * params.n_steps, dtype=jnp.float64)).reshape(-1, 3)
+    chiefs = fmap.chiefs(params.n_steps, dyn, dt)
+    states = fmap.rollout(x0, U, dyn, dt, chiefs)
+    unrolled = jax.vmap(jax.jacfwd(fmap.step, argnums=(1, 2)), in_axes=(0, 0, 0, None, None))
+    for ours, ref in zip(fmap.jacobians(chiefs, states, U, dyn, dt),
+                         unrolled(chiefs, states[:-1], U, dyn, dt), strict=True):
+        np.testing.assert_allclose(ours, ref, rtol=0, atol=1e-15 * np.abs(ref).max())
+    looped = jax.vmap(fmap._looped_step, in_axes=(0, 0, 0, None, None))
+    np.testing.assert_array_equal(looped(chiefs, states[:-1], U, dyn, dt), states[1:])
+
+
 @pytest.mark.parametrize("method", list(TABLEAUX))
 def test_unrolled_rk_step_equals_diffrax_step(method):
     # A time-dependent, nonlinear test field with a pytree state.

@@ -11,12 +11,21 @@ import jax.numpy as jnp
 import numpy as np
 
 from sff_jax._common.custom_types import Array, Control, Float, ScalarLike
-from sff_jax._dynamics.model import Model
+from sff_jax._dynamics.model import InertialTruth, Model
 from sff_jax._scenario.params import DynamicsParams
 
 SCHEMES = ("euler", "rk4")
 RK4_NODES = (0.0, 0.5, 1.0)
 """The distinct stage times of the RK4 step, as fractions of Δt."""
+RK4_STAGES = (0.0, 0.5, 0.5, 1.0)
+"""The fraction of Δt (and of the previous stage's slope) each RK4 stage starts from."""
+RK4_WEIGHTS = (1.0, 2.0, 2.0, 1.0)
+"""Each stage's slope's weight in the step, over 6."""
+STAGE_LOOP_MODELS = (InertialTruth,)
+"""Models whose RK4 step Jacobians are taken through the four stages as a loop (one copy of
+the field's derivative in the program) rather than unrolled: the inertial truth, whose field is
+long enough that the loop compiles in a third of the time and runs no slower; the Hill models
+run markedly slower through a loop (docs/performance.md, compiling a first solve)."""
 
 
 def chiefs_at_nodes(model: Model, params: DynamicsParams, n_steps: int, dt: ScalarLike,
@@ -94,13 +103,31 @@ class DiscreteMap(eqx.Module):
                   params: DynamicsParams, dt: ScalarLike) -> tuple[Array, Array]:
         """(∂F_k/∂X_k (N, n, n), ∂F_k/∂U_k (N, n, m)) of every step at once about the
         states X_0…X_N under `controls`: one `jax.jacfwd` of `step`, vectorised over the steps.
-        The RK4 stages stay unrolled: taken through the stages as a four-step loop, the program
-        compiles faster (truth model, N = 2000: 1.9 s against 3.5 s at XLA's level 0) but runs
-        2.4x slower on the Kepler model and 1.3x on J2 at the shipped flags (one MPSP-RK4
-        iteration at batch 1: 2.1 ms -> 3.9 ms), docs/performance.md."""
-        jac = jax.vmap(jax.jacfwd(self.step, argnums=(1, 2)),
-                       in_axes=(0, 0, 0, None, None))
+        The RK4 stages stay unrolled except for `STAGE_LOOP_MODELS` (the inertial truth),
+        whose Jacobians are taken through the stages as a loop."""
+        step = self._looped_step if type(self.model) in STAGE_LOOP_MODELS else self.step
+        jac = jax.vmap(jax.jacfwd(step, argnums=(1, 2)), in_axes=(0, 0, 0, None, None))
         return jac(chiefs, states[:-1], controls, params, dt)
+
+    def _looped_step(self, chief, x: Array, u: Control, params: DynamicsParams,
+                     dt: ScalarLike) -> Array:
+        """`step` (RK4) with its four stages as one `lax.scan`: the same operations in the same
+        order (`STAGE_LOOP_MODELS`)."""
+        if self.scheme == "euler":
+            return self.step(chief, x, u, params, dt)
+        c0, ch, c1 = chief
+        stage_chiefs = jax.tree.map(lambda a, b, c: jnp.stack([a, b, b, c]), c0, ch, c1)
+        starts, weights = jnp.asarray(RK4_STAGES), jnp.asarray(RK4_WEIGHTS)
+
+        def stage(carry, i):
+            k, total = carry
+            c = jax.tree.map(lambda leaf: leaf[i], stage_chiefs)
+            k = self.model.field(c, x + starts[i] * dt * k, u, params)
+            return (k, total + weights[i] * k), None
+
+        (_, total), _ = jax.lax.scan(stage, (jnp.zeros_like(x), jnp.zeros_like(x)),
+                                     jnp.arange(4))
+        return x + dt / 6.0 * total
 
     def rollout(self, x0: Array, controls: Float[Array, "N 3"], params: DynamicsParams,
                 dt: ScalarLike, chiefs=None, reset=None) -> Float[Array, "N+1 n"]:
