@@ -183,3 +183,21 @@ def test_python_construction_is_validated_too():
         base.replace(r_weight=0.0)
     with pytest.raises(KeyError, match="unknown scenario"):
         sj.get_scenario("thesis-nope")
+
+
+def test_a_leading_byte_order_mark_is_read_and_one_elsewhere_is_named(tmp_path):
+    """A BOM (what some Windows editors write) is the UTF-8 signature of a valid UTF-8
+    document, which TOML 1.0 asks for, and most TOML readers skip it; tomllib does not, so
+    `load_scenario` removes one leading BOM. One anywhere else is refused with a message
+    that names it and its line."""
+    plain = tmp_path / "plain.toml"
+    plain.write_text(VALID_TOML, encoding="utf-8")
+    bom = tmp_path / "bom.toml"
+    bom.write_bytes(b"\xef\xbb\xbf" + VALID_TOML.encode("utf-8"))
+    assert sj.load_scenario(bom).replace(name="x") == sj.load_scenario(plain).replace(name="x")
+    inside = tmp_path / "inside.toml"
+    inside.write_bytes(VALID_TOML.encode("utf-8").replace(b"[transfer]",
+                                                          b"\xef\xbb\xbf[transfer]"))
+    with pytest.raises(sj.ScenarioError, match=r"not valid TOML .*line 22 holds a "
+                                               r"byte-order mark \(U\+FEFF, bytes EF BB BF\)"):
+        sj.load_scenario(inside)

@@ -120,8 +120,8 @@ def scenario_from_mapping(doc: dict, name: str = "custom") -> Scenario:
 
 
 def load_scenario(path: str | Path) -> Scenario:
-    """Read a scenario TOML file (docs/scenario-file.md). Raises `ScenarioError` with the file
-    and key named."""
+    """Read a scenario TOML file (docs/scenario-file.md; UTF-8, a leading byte-order mark
+    allowed). Raises `ScenarioError` with the file and key named."""
     if not str(path).strip():
         raise ScenarioError("scenario file name is empty (an unset shell variable?)")
     path = Path(path)
@@ -135,10 +135,19 @@ def load_scenario(path: str | Path) -> Scenario:
         line = data[:err.start].count(b"\n") + 1
         raise ScenarioError(f"{path}: not UTF-8 text (byte 0x{data[err.start]:02x} on line "
                             f"{line}); TOML files must be UTF-8") from None
+    # One leading byte-order mark (what some Windows editors write) is read as the UTF-8
+    # signature it is: TOML 1.0 asks for "a valid UTF-8 encoded Unicode document", which a
+    # BOM'd file is, and most TOML readers skip it; tomllib does not, so it is removed here.
+    text = text.removeprefix("\ufeff")
     try:
         doc = tomllib.loads(text)
     except tomllib.TOMLDecodeError as err:
-        raise ScenarioError(f"{path}: not valid TOML ({err})") from None
+        bom = ""
+        if "\ufeff" in text:
+            line = text[:text.index("\ufeff")].count("\n") + 1
+            bom = (f"; line {line} holds a byte-order mark (U+FEFF, bytes EF BB BF), which "
+                   "TOML allows only as the file's first character: remove it")
+        raise ScenarioError(f"{path}: not valid TOML ({err}{bom})") from None
     except ValueError as err:  # e.g. an integer past Python's int-string conversion limit
         raise ScenarioError(f"{path}: not a readable TOML value ({err})") from None
     try:
