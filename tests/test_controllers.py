@@ -290,6 +290,26 @@ def test_finite_sdre_last_steps_bounded_under_model_mismatch():
     assert _pos(sol.terminal_error) < 1e-4
 
 
+def test_finite_sdre_kept_from_the_target_by_a_limit_is_infeasible():
+    """The thruster limit clips the plans' commands: at 5 % of the unbounded peak the hard
+    terminal constraint is missed by kilometres (6.8 km here) and the status says
+    `infeasible`, not `converged`; a limit above the peak clips nothing and changes nothing.
+    (thesis-mpsp-ecc with t_f = 200 s, Δt = 2 s, on the Kepler model.)"""
+    base = sj.get_scenario("thesis-mpsp-ecc").replace(tf_s=200.0, dt_s=2.0)
+    free = sj.solve(base, sj.FiniteSDRE(), model="kepler")
+    assert int(free.status) == sj.Status.CONVERGED
+    peak = float(np.abs(np.asarray(free.controls)).max())
+    tight = sj.solve(base.replace(limits=sj.Limits(0.05 * peak, "box")), sj.FiniteSDRE(),
+                     model="kepler")
+    assert int(tight.status) == sj.Status.INFEASIBLE
+    assert _pos(tight.predicted_terminal_error) > 1.0
+    assert np.abs(np.asarray(tight.controls)).max() <= 0.05 * peak * (1 + 1e-12)
+    loose = sj.solve(base.replace(limits=sj.Limits(1.5 * peak, "box")), sj.FiniteSDRE(),
+                     model="kepler")
+    assert int(loose.status) == sj.Status.CONVERGED
+    np.testing.assert_array_equal(loose.controls, free.controls)
+
+
 def test_equilibrated_phi12_is_well_conditioned_at_every_horizon():
     from sff_jax._control.finite_sdre import equilibration
 

@@ -16,8 +16,8 @@ from sff_jax._control.lqr import lqr_tracker
 from sff_jax._control.sdre import SDRETracker, sdre_tracker, settling_time
 from sff_jax._dynamics.model import InertialTruth, Model, default_plant, get_model
 from sff_jax._dynamics.simulate import simulate_controller
-from sff_jax._scenario.params import ControlLimits, ScenarioParams
-from sff_jax._scenario.relative_orbit import initial_state
+from sff_jax._scenario.params import ControlLimits, ScenarioParams, saturated
+from sff_jax._scenario.relative_orbit import initial_state, target_state
 from sff_jax._scoring.solution import Solution, score
 
 
@@ -83,13 +83,36 @@ def solve_sdre(params: ScenarioParams, *, sdc: int | str = "1", model: str | Mod
     return _finish("sdre", params, model, traj, jnp.maximum(status, record.status), info)
 
 
+FSDRE_TERMINAL_TOL_KM = 1e-3
+"""With `[limits]`: the terminal position error (km, on the model flown) beyond which a
+finite-time SDRE solve whose commands were clipped ends `infeasible` (`solve_fsdre`)."""
+
+
+def limited_terminal_status(params: ScenarioParams, controls, final_error, tol_km):
+    """`infeasible` where the limit clipped a command (some flown command sits on the limit,
+    `saturated`) and the terminal position error `final_error` (6,) exceeds `tol_km`: the hard
+    terminal constraint was not met because the thruster could not give what the plans asked
+    for; `converged` otherwise (and always without `[limits]`)."""
+    if params.limits is None:
+        return jnp.asarray(Status.CONVERGED, dtype=jnp.int32)
+    clipped = jnp.any(saturated(controls, params.limits.u_max, params.limits.norm, axis=-1))
+    missed = jnp.linalg.norm(final_error[0::2]) > tol_km
+    return jnp.where(clipped & missed, Status.INFEASIBLE, Status.CONVERGED).astype(jnp.int32)
+
+
 @eqx.filter_jit
 def solve_fsdre(params: ScenarioParams, *, sdc: int | str = "1", model: str | Model = "truth",
-                freeze_steps: int = 0) -> Solution:
+                freeze_steps: int = 0, terminal_tol_km: float = FSDRE_TERMINAL_TOL_KM
+                ) -> Solution:
     """Finite-time SDRE with the hard terminal constraint (thesis chapter 5.2), Q = 0,
-    R = r·I₃, closed loop on `model`."""
+    R = r·I₃, closed loop on `model`. With `[limits]` the commands are clipped, and a solve
+    they kept from the target — a clipped command and a terminal position error on `model`
+    above `terminal_tol_km` (km) — ends `infeasible` (`limited_terminal_status`)."""
     model = get_model(model)
     controller = finite_sdre(params, sdc=sdc, freeze_steps=freeze_steps)
     traj, plan, status = _run(controller, controller.initial_plan(), params, model,
                               params.n_steps)
-    return _finish("fsdre", params, model, traj, jnp.maximum(status, plan.status), {})
+    miss = traj.states[-1] - target_state(params)  # Hill states of the model flown
+    status = jnp.maximum(jnp.maximum(status, plan.status),
+                         limited_terminal_status(params, traj.controls, miss, terminal_tol_km))
+    return _finish("fsdre", params, model, traj, status, {})
