@@ -137,3 +137,42 @@ def test_vmap_over_a_model_parameter_equals_single_solves(scenario):
         np.testing.assert_allclose(batched.controls[k], single.controls, rtol=1e-10,
                                    atol=1e-18)
         assert int(batched.status[k]) == int(single.status) == sj.Status.CONVERGED
+
+
+# --- a model that does not fit the interface is refused, naming what to fix -------------------
+
+class _ThreeRowField(sj.Model):
+    """A field returning 3 rows for a 6-component state."""
+
+    def field(self, chief, x, U, params):
+        return x[:3] + U
+
+
+class _NothingImplemented(sj.Model):
+    pass
+
+
+@pytest.mark.parametrize("solver", [sj.MPSP(), sj.LQR()], ids=["mpsp", "lqr"])
+def test_a_field_of_the_wrong_shape_is_refused_naming_the_field_and_shapes(solver):
+    """Checked by shapes alone before any solve (`jax.eval_shape`), not an XLA broadcasting
+    error from inside the integrator."""
+    small = sj.get_scenario("thesis-mpsp-ecc").replace(tf_s=100.0, dt_s=2.0)
+    with pytest.raises(ValueError, match=r"model _ThreeRowField: field\(chief, x, U, params\) "
+                                         r"returned shape \(3,\), need \(6,\)"):
+        sj.solve(small, solver, model=_ThreeRowField())
+    p = small.params()
+    with pytest.raises(ValueError, match=r"field\(chief, x, U, params\) returned shape \(3,\)"):
+        sj.simulate(_ThreeRowField(), p.dynamics, sj.initial_state(p), jnp.zeros((50, 3)),
+                    p.dt)
+
+
+def test_a_bare_model_subclass_is_told_which_method_to_implement():
+    small = sj.get_scenario("thesis-mpsp-ecc").replace(tf_s=100.0, dt_s=2.0)
+    with pytest.raises(NotImplementedError, match=r"model _NothingImplemented does not "
+                                                  r"implement field\(self, chief, x, U, "
+                                                  r"params\).*docs/user-models.md"):
+        sj.solve(small, sj.MPSP(), model=_NothingImplemented())
+    p = small.params()
+    with pytest.raises(NotImplementedError, match=r"implements no vector field: define "
+                                                  r"field\(self, chief, x, U, params\)"):
+        _NothingImplemented().vector_field(0.0, jnp.zeros(6), jnp.zeros(3), p.dynamics)

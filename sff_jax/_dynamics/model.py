@@ -57,8 +57,13 @@ class Model(eqx.Module):
         return None
 
     def field(self, chief, x: Array, U: Control, params: DynamicsParams) -> Array:
-        """ẋ given `chief = self.chief(t, params)`."""
-        raise NotImplementedError
+        """ẋ given `chief = self.chief(t, params)`: shape (`state_dim`,), the model state's
+        units per s."""
+        raise NotImplementedError(
+            f"model {type(self).__name__} implements no vector field: define field(self, "
+            "chief, x, U, params) returning dx/dt of shape (state_dim,) (and chief(t, params), "
+            "initial_state, to_hill where needed; docs/user-models.md), or subclass a built-in "
+            "model such as sff_jax.Kepler")
 
     def acceleration(self, chief, X, params: DynamicsParams):
         """For `second_order` models: the free acceleration (a_x, a_y, a_z), km/s², from the
@@ -180,9 +185,59 @@ def default_plant(model: Model) -> Model:
     return MODELS["truth"] if is_builtin(model) else model
 
 
+def _abstract_dynamics() -> DynamicsParams:
+    import jax
+    import jax.numpy as jnp
+
+    scalar = jax.ShapeDtypeStruct((), jnp.float64)
+    return DynamicsParams(a=scalar, e=scalar, i=scalar, raan=scalar, argp=scalar, nu0=scalar,
+                          mu=scalar, j2=scalar, r_e=scalar)
+
+
+def check_model(model: Model) -> None:
+    """Check a user model's interface by shapes alone (`jax.eval_shape`, nothing computed):
+    `field` is implemented, and `initial_state` gives (`state_dim`,), `field` (`state_dim`,)
+    and `to_hill` (6,). Raises `NotImplementedError` naming the method to write, or
+    `ValueError` naming the method, the shape expected and the shape it returned."""
+    import jax
+    import jax.numpy as jnp
+
+    name = type(model).__name__
+    if type(model).field is Model.field:
+        raise NotImplementedError(
+            f"model {name} does not implement field(self, chief, x, U, params), the vector "
+            "field dx/dt every solver and simulator needs (optionally also chief(t, params), "
+            "and initial_state / to_hill when its state is not the Hill state; "
+            "docs/user-models.md); or subclass a built-in model such as sff_jax.Kepler")
+    n = model.state_dim
+    f64 = jnp.float64
+    dyn = _abstract_dynamics()
+    t = jax.ShapeDtypeStruct((), f64)
+    hill = jax.ShapeDtypeStruct((6,), f64)
+    control = jax.ShapeDtypeStruct((3,), f64)
+
+    def expect(what: str, out, shape: tuple[int, ...], meaning: str) -> None:
+        got = getattr(out, "shape", None)
+        if got != shape or getattr(out, "dtype", None) is None:
+            shown = f"shape {got}" if got is not None else f"{type(out).__name__}"
+            raise ValueError(f"model {name}: {what} returned {shown}, need {shape} ({meaning})")
+
+    x0 = jax.eval_shape(model.initial_state, hill, dyn)
+    expect("initial_state(X_hill, params)", x0, (n,), f"its state, state_dim = {n}")
+    chief = jax.eval_shape(model.chief, t, dyn)
+    xdot = jax.eval_shape(model.field, chief, x0, control, dyn)
+    expect("field(chief, x, U, params)", xdot, (n,),
+           f"dx/dt of its state, state_dim = {n}; set state_dim if the state is not 6 long")
+    expect("to_hill(x, params)", jax.eval_shape(model.to_hill, x0, dyn), (6,),
+           "the Hill state [x, ẋ, y, ẏ, z, ż]")
+
+
 def get_model(name: str | Model) -> Model:
-    """The model called `name` (one of `MODELS`); a `Model` is returned unchanged."""
+    """The model called `name` (one of `MODELS`); a `Model` is returned unchanged, a user
+    model after `check_model`."""
     if isinstance(name, Model):
+        if not is_builtin(name):
+            check_model(name)
         return name
     try:
         return MODELS[name]

@@ -16,7 +16,7 @@ import jax
 import jax.numpy as jnp
 
 from sff_jax._common.custom_types import Array, Control, Float, HillState, ScalarLike
-from sff_jax._dynamics.model import Model
+from sff_jax._dynamics.model import Model, get_model
 from sff_jax._scenario.params import DynamicsParams
 
 DEFAULT_RTOL = 1e-13
@@ -141,6 +141,7 @@ def simulate(model: Model, params: DynamicsParams, X0: HillState,
     discontinuity.
     """
     integrator = _integrator(rtol, atol, max_steps, throw, adjoint, fixed_steps)
+    model = get_model(model)  # a user model's interface checked by shapes
     return _simulate(model, _f64_tree(params), _f64(X0), _f64(controls), _f64(dt), integrator)
 
 
@@ -166,6 +167,7 @@ def simulate_feedback(model: Model, params: DynamicsParams, X0: HillState, law: 
     """
     integrator = _integrator(rtol, atol, max_steps if sampled else max_steps * n_steps, throw,
                              adjoint)
+    model = get_model(model)  # a user model's interface checked by shapes
     return _simulate_feedback(model, _f64_tree(params), _f64(X0), law, _f64(dt), n_steps,
                               sampled, integrator)
 
@@ -203,6 +205,7 @@ def simulate_controller(model: Model, params: DynamicsParams, X0: HillState,
     **Returns:** `(Trajectory, final controller state)`. Options: see `Integrator`.
     """
     integrator = _integrator(rtol, atol, max_steps, throw, adjoint)
+    model = get_model(model)  # a user model's interface checked by shapes
     return _simulate_controller(model, _f64_tree(params), _f64(X0), controller, state0,
                                 _f64(dt), n_steps, integrator)
 
@@ -221,6 +224,7 @@ def propagate(model: Model, params: DynamicsParams, X0: HillState, ts: Float[Arr
     """Free drift (U = 0) from the Hill state `X0` at t = 0: Hill states at the times `ts` (s,
     increasing, ts[-1] > 0), one adaptive solve. Options: see `Integrator`."""
     integrator = _integrator(rtol, atol, max_steps, throw, adjoint)
+    model = get_model(model)  # a user model's interface checked by shapes
     return _propagate(model, _f64_tree(params), _f64(X0), _f64(ts), integrator)
 
 
