@@ -8,11 +8,14 @@ real plant's chief too, except where the scenario's `[plant]` section overrides 
 J2 is off).
 """
 
+import dataclasses
 import math
 from collections.abc import Callable
 
 import equinox as eqx
+import jax
 import jax.numpy as jnp
+import numpy as np
 
 from sff_jax._common.constants import J2_EARTH
 from sff_jax._scenario.params import ScenarioParams
@@ -31,8 +34,8 @@ SCENARIO_KEYS: tuple[str, ...] = (
     "transfer.tf_s", "transfer.dt_s", "weights.q", "weights.r", "model.mu_km3_s2", "model.j2",
     "limits.u_max_km_s2",
 )
-"""Every numeric scenario-file key: the names of inputs everywhere (gradients `--wrt`, sweep
-`--axis`, the Python API)."""
+"""Every numeric scenario-file key: the names of inputs everywhere (`params_with` and
+`check_gradient` in Python, the command line's `grad --wrt` and `sweep --axis`)."""
 
 
 def _plant_follows(scenario: Scenario, field: str) -> bool:
@@ -64,11 +67,14 @@ def _need_limits(scenario: Scenario, key: str) -> None:
 
 
 def check_keys(keys) -> None:
-    """Raise `ScenarioError` naming the first key that is not in `SCENARIO_KEYS`."""
+    """Raise `ScenarioError` naming the first key that is not in `SCENARIO_KEYS`, `TypeError`
+    for a key that is not a string."""
     for key in keys:
+        if not isinstance(key, str):
+            raise TypeError(f"scenario key {key!r}: must be a string such as 'chief.e'")
         if key not in SCENARIO_KEYS:
-            raise ScenarioError(f"--wrt {key}: not a differentiable scenario key; keys are "
-                                f"{', '.join(SCENARIO_KEYS)}")
+            raise ScenarioError(f"{key!r}: not a scenario key (a numeric scenario-file key "
+                                f"with its section); keys are {', '.join(SCENARIO_KEYS)}")
 
 
 def key_setter(scenario: Scenario, key: str) -> Callable:
@@ -112,18 +118,101 @@ def key_setter(scenario: Scenario, key: str) -> Callable:
     return set_j2
 
 
-def params_with(scenario: Scenario, keys: tuple[str, ...]) -> Callable:
-    """`build(x, base=None) -> ScenarioParams`: the scenario with `keys` set to the entries of
-    the array x (traceable: differentiate through it); `build(base_values)` equals
-    `scenario.params()`. `base` replaces the scenario's own params (e.g. a traced batch of
-    scenarios with the same `[plant]` layout, to share one compiled function)."""
+def _key_tuple(keys) -> tuple[str, ...]:
+    """`keys` as a checked tuple: not a bare string, at least one, each a `SCENARIO_KEYS` name,
+    no repeats."""
+    if isinstance(keys, str):
+        raise TypeError(f"keys = {keys!r} is one string: pass a tuple of scenario keys, e.g. "
+                        f"({keys!r},)")
+    try:
+        keys = tuple(keys)
+    except TypeError:
+        raise TypeError(f"keys = {keys!r}: pass a tuple of scenario keys, e.g. "
+                        "('chief.e',)") from None
+    if not keys:
+        raise ValueError("keys = (): give at least one scenario key, e.g. ('chief.e',)")
     check_keys(keys)
+    repeated = sorted({k for k in keys if keys.count(k) > 1})
+    if repeated:
+        raise ValueError(f"keys repeat {', '.join(repeated)}: give each scenario key once")
+    return keys
+
+
+def check_values(scenario: Scenario, keys: tuple[str, ...], values) -> None:
+    """Raise `ScenarioError` when the scenario with `keys` set to the concrete `values` (one
+    per key, in the keys' units) breaks a scenario rule (docs/scenario-file.md): the scenario
+    is rebuilt with them and checked as a file would be (e ∈ [0, 1), a > 0 and the perigee
+    above the surface, ρ ≥ 0, t_f, Δt, μ, r, u_max > 0, q ≥ 0, every value finite).
+    `transfer.tf_s` keeps N and moves Δt, as `params_with` does."""
+    chief, initial, final = scenario.chief, scenario.initial, scenario.final
+    dt, n = scenario.dt_s, scenario.n_steps
+    changes = {}
+    for key, value in zip(keys, values, strict=True):
+        value = float(value)
+        section, _, name = key.rpartition(".")
+        if section == "chief":
+            chief = dataclasses.replace(chief, **{name: value})
+        elif section == "deputy.initial":
+            initial = dataclasses.replace(initial, **{name: value})
+        elif section == "deputy.final":
+            final = dataclasses.replace(final, **{name: value})
+        elif key == "transfer.tf_s":
+            dt = value / n
+        elif key == "transfer.dt_s":
+            dt = value
+        elif key == "limits.u_max_km_s2":
+            _need_limits(scenario, key)
+            changes["limits"] = dataclasses.replace(scenario.limits, u_max_km_s2=value)
+        elif key == "model.j2":
+            if not math.isfinite(value):
+                raise ScenarioError(f"model.j2 = {value}: must be a finite number")
+        else:
+            changes[{"weights.q": "q_weight", "weights.r": "r_weight",
+                     "model.mu_km3_s2": "mu_km3_s2"}[key]] = value
+    scenario.replace(chief=chief, initial=initial, final=final, tf_s=dt * n, dt_s=dt,
+                     **changes)
+
+
+def params_with(scenario: Scenario, keys: tuple[str, ...]) -> Callable:
+    """The scenario's parameters as a function of some of its keys.
+
+    **Arguments:**
+    - `scenario`: the `Scenario` whose other values the parameters keep.
+    - `keys`: a tuple of `SCENARIO_KEYS` names, e.g. `("chief.e", "deputy.final.rho_km")`
+      (a tuple even for one key; each key once).
+
+    **Returns:** `build(x, base=None) -> ScenarioParams`, the scenario with `keys` set to the
+    entries of `x`, an array of shape `(len(keys),)` in the keys' units (degrees for
+    `*_deg`). It is traceable: `jax.grad`, `jax.jit` and `jax.vmap` (over a batch of such
+    vectors) go through it, and `build(base_values)` equals `scenario.params()`. `base`
+    replaces the scenario's own params (e.g. a traced batch of scenarios with the same
+    `[plant]` layout, to share one compiled function).
+
+    Concrete values of `x` are checked against the scenario rules (`ScenarioError` naming the
+    key, e.g. `chief.e = -0.2`); traced values cannot be, so a solve on parameters that break
+    a rule ends with the status `failed` (`ScenarioParams.in_range`).
+    """
+    keys = _key_tuple(keys)
     own = scenario.params()
     setters = [key_setter(scenario, k) for k in keys]
 
     def build(x, base: ScenarioParams | None = None) -> ScenarioParams:
+        try:
+            x = jnp.asarray(x, dtype=jnp.float64)
+        except TypeError as err:
+            raise TypeError(f"x = {x!r}: need an array of {len(keys)} number(s), one per key "
+                            f"of {keys} ({err})") from None
+        if x.shape != (len(keys),):
+            hint = " (for one key, x[None] or jnp.array([value]))" if x.ndim == 0 else ""
+            raise ValueError(f"x has shape {x.shape}: need ({len(keys)},), one value per key "
+                             f"of {keys}{hint}")
+        if not isinstance(x, jax.core.Tracer):
+            try:
+                check_values(scenario, keys, np.asarray(x))
+            except ScenarioError as err:
+                raise ScenarioError(f"params_with: {err}") from None
         p = own if base is None else base
         for i, set_ in enumerate(setters):
-            p = set_(p, jnp.asarray(x[i], dtype=jnp.float64))
+            p = set_(p, x[i])
         return p
     return build

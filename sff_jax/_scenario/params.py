@@ -83,7 +83,9 @@ class ObjectiveParams(eqx.Module):
     program."""
 
     cost: str = eqx.field(static=True, default="energy")
+    """"energy" (½Σ r·Δt|U_k|²) or "fuel" (Σ Δt|U_k|_n)."""
     norm: str = eqx.field(static=True, default="ball")
+    """The fuel cost's norm: "ball" (|U|₂) or "box" (|U|₁); unused by the energy cost."""
 
     def __check_init__(self):
         if self.cost not in ("energy", "fuel") or self.norm not in ("ball", "box"):
@@ -92,6 +94,7 @@ class ObjectiveParams(eqx.Module):
 
     @property
     def fuel(self) -> bool:
+        """Whether the cost is the fuel (Δv) cost."""
         return self.cost == "fuel"
 
 
@@ -151,7 +154,9 @@ class ScenarioParams(eqx.Module):
     """Chief orbit and force model of the real plant (equal to `dynamics` unless the scenario
     gives a `[plant]` section)."""
     initial: RelativeOrbitParams
+    """The deputy's relative orbit at t = 0."""
     final: RelativeOrbitParams
+    """The relative orbit to reach, evaluated at t_f."""
     dt: Scalar
     """Control step Δt, s."""
     q_weight: Scalar
@@ -164,6 +169,22 @@ class ScenarioParams(eqx.Module):
     """The control limit (`None`: unbounded controls)."""
     objective: ObjectiveParams = ObjectiveParams()
     """What the iterative solvers minimise (energy by default)."""
+
+    def in_range(self) -> jax.Array:
+        """Whether the values obey the scenario rules (docs/scenario-file.md) that arrays can
+        break, for the design and the plant chief alike: 0 ≤ e < 1, a, μ, Δt, r > 0, q ≥ 0,
+        ρ ≥ 0, u_max > 0, every leaf finite (the perigee rule, which a scenario may waive, is
+        not checked). A bool array, traceable: `sff_jax.solve` marks a solve on parameters out
+        of range `failed`, as `sff_jax.params_with` cannot check a traced value."""
+        ok = jnp.all(jnp.asarray([jnp.all(jnp.isfinite(leaf)) for leaf in
+                                  jax.tree.leaves(self)]))
+        for d in (self.dynamics, self.plant):
+            ok = ok & (d.e >= 0) & (d.e < 1) & (d.a > 0) & (d.mu > 0)
+        ok = ok & (self.dt > 0) & (self.r_weight > 0) & (self.q_weight >= 0)
+        ok = ok & (self.initial.rho >= 0) & (self.final.rho >= 0)
+        if self.limits is not None:
+            ok = ok & (self.limits.u_max > 0)
+        return ok
 
     @property
     def tf(self) -> Scalar:

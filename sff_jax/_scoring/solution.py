@@ -1,8 +1,12 @@
 """What every solve returns (docs/conventions.md, what a solve reports), and the truth-plant
 re-simulation that scores it."""
 
+from collections import Counter
+
 import equinox as eqx
+import jax
 import jax.numpy as jnp
+import numpy as np
 
 from sff_jax._common.custom_types import Array, Float
 from sff_jax._common.status import Status
@@ -53,6 +57,14 @@ class Solution(eqx.Module):
         """Whether `status` is `Status.CONVERGED` (a bool array; batched under `vmap`)."""
         return self.status == Status.CONVERGED
 
+    def __repr__(self) -> str:
+        """The field summary of `equinox.tree_pformat`, the status by its label
+        (`status=converged`; a batch's labels, or their counts beyond 8)."""
+        if isinstance(self.status, jax.core.Tracer):
+            return eqx.tree_pformat(self)
+        labelled = eqx.tree_at(lambda s: s.status, self, _Label(status_labels(self.status)))
+        return eqx.tree_pformat(labelled)
+
     @property
     def terminal_position_error(self) -> Array:
         """|position part of `terminal_error`| on the truth plant, km (the sweep column)."""
@@ -67,6 +79,37 @@ class Solution(eqx.Module):
     def predicted_terminal_position_error(self) -> Array:
         """|position part of `predicted_terminal_error`| on the method's own model, km."""
         return jnp.linalg.norm(self.predicted_terminal_error[..., 0::2], axis=-1)
+
+
+class _Label:
+    """A status label where `Solution.__repr__` shows the code array."""
+
+    def __init__(self, text: str):
+        self.text = text
+
+    def __repr__(self) -> str:
+        return self.text
+
+
+def _label(code: int) -> str:
+    try:
+        return Status(code).label
+    except ValueError:
+        return f"unknown status {code}"
+
+
+def status_labels(status) -> str:
+    """`status` (a code array) as text: its label (`converged`), a batch's labels in order
+    (`[converged, max_iterations]`), or beyond 8 solves their counts
+    (`{converged: 998, failed: 2}`)."""
+    codes = np.asarray(status)
+    if codes.ndim == 0:
+        return _label(int(codes))
+    flat = [int(c) for c in codes.reshape(-1)]
+    if len(flat) <= 8:
+        return "[" + ", ".join(_label(c) for c in flat) + "]"
+    counts = Counter(flat)
+    return "{" + ", ".join(f"{_label(c)}: {counts[c]}" for c in sorted(counts)) + "}"
 
 
 def rho_error_pct(final: Float[Array, "6"], target: Float[Array, "6"]) -> Array:

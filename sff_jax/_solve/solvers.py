@@ -19,11 +19,17 @@ from typing import ClassVar
 import equinox as eqx
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from sff_jax._autodiff.fuel import fuel_solution
 from sff_jax._autodiff.implicit import AbstractAdjoint, ImplicitAdjoint, differentiable_run
 from sff_jax._common.status import Status
-from sff_jax._control.closed_loop import solve_fsdre, solve_lqr, solve_sdre
+from sff_jax._control.closed_loop import (
+    FSDRE_TERMINAL_TOL_KM,
+    solve_fsdre,
+    solve_lqr,
+    solve_sdre,
+)
 from sff_jax._control.finite_sdre import finite_sdre
 from sff_jax._control.lqr import lqr_tracker
 from sff_jax._control.lqr_nn.controller import LQRNNSettings, solve_lqr_nn
@@ -49,12 +55,28 @@ from sff_jax._static_programming.mpsp import GUESSES, mpsp_run, mpsp_sensitiviti
 DEFAULT_ADJOINT = ImplicitAdjoint()
 
 
+def _check_positive(name: str, value, allow_inf: bool = False) -> None:
+    """Refuse an option that is not a real number > 0 (finite unless `allow_inf`)."""
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        raise TypeError(f"{name} = {value!r}: must be a number > 0")
+    if not (value > 0 and (math.isfinite(value) or (allow_inf and value == math.inf))):
+        rule = "> 0 (inf drops the rule)" if allow_inf else "finite and > 0"
+        raise ValueError(f"{name} = {value!r}: must be {rule}")
+
+
+def _check_bool(name: str, value) -> None:
+    if not isinstance(value, bool):
+        raise TypeError(f"{name} = {value!r}: must be True or False")
+
+
 class AbstractSolver(eqx.Module):
     """A transfer method; its fields are its options. `solve(params, solver)` runs it."""
 
     method: ClassVar[str]
     """The name `Solution.method` and the CLI's `--method` give it."""
     iterative: ClassVar[bool] = False
+    """Whether the method iterates (MPSP, G-MPSP): only then do `solve`'s `guess` and `adjoint`
+    apply, and the solver has `max_iter` and the stopping tolerances."""
 
     def solve(self, params: ScenarioParams, model: Model, *, guess, adjoint: AbstractAdjoint,
               verify: bool) -> Solution:
@@ -90,14 +112,19 @@ class AbstractIterativeSolver(AbstractSolver):
     norm: str | None = eqx.field(static=True, default=None)
     """The fuel cost's norm, "ball" (|U|₂) or "box" (|U|₁); None: the scenario's, else the
     `[limits]` norm, else "ball"."""
+    stop_early: bool = eqx.field(static=True, default=True)
+    """False: run all `max_iter` updates whatever the stopping rules (the solve then ends
+    `max_iterations` unless it fails; how `sff-jax bench` times one update)."""
     iterative: ClassVar[bool] = True
 
     def __check_init__(self):
-        if not (isinstance(self.max_iter, int) and 0 <= self.max_iter <= 10_000):
+        if not (isinstance(self.max_iter, int) and not isinstance(self.max_iter, bool)
+                and 0 <= self.max_iter <= 10_000):
             raise ValueError(f"max_iter = {self.max_iter!r}: need an integer in [0, 10000]")
         for name in ("pos_tol_km", "vel_tol_km_s", "rho_tol_pct", "du_tol"):
-            if getattr(self, name) != getattr(self, name):
-                raise ValueError(f"{name} is NaN")
+            _check_positive(name, getattr(self, name), allow_inf=True)
+        _check_bool("batch_last", self.batch_last)
+        _check_bool("stop_early", self.stop_early)
         if self.objective not in (None, "energy", "fuel"):
             raise ValueError(f"objective = {self.objective!r}: 'energy' or 'fuel'")
         if self.norm not in (None, "ball", "box"):
@@ -122,6 +149,9 @@ class AbstractIterativeSolver(AbstractSolver):
 
     @property
     def options(self) -> IterationOptions:
+        if not self.stop_early:  # tolerances no miss can meet
+            return IterationOptions(max_iter=self.max_iter, pos_tol_km=-1.0,
+                                    vel_tol_km_s=-1.0, rho_tol_pct=-1.0, du_tol=-1.0)
         return IterationOptions(max_iter=self.max_iter, pos_tol_km=self.pos_tol_km,
                                 vel_tol_km_s=self.vel_tol_km_s, rho_tol_pct=self.rho_tol_pct,
                                 du_tol=self.du_tol)
@@ -177,7 +207,11 @@ class MPSP(AbstractIterativeSolver):
     MPSP_CNTRL."""
 
     scheme: str = eqx.field(static=True, default="rk4")
+    """The discrete map: "rk4" (default; classical RK4, the control held over the step: MPSP then
+    reaches the target on the truth plant to round-off) or "euler" (the thesis' map, eq. Euler_EQN3,
+    whose discretisation error is left as a terminal miss)."""
     method: ClassVar[str] = "mpsp"
+    """The CLI's `--method` name."""
 
     def __check_init__(self):
         if self.scheme not in SCHEMES:
@@ -216,13 +250,23 @@ class GMPSP(AbstractIterativeSolver):
     with `rtol`/`atol` (the implicit adjoint needs a fixed-step `forward`)."""
 
     forward: str = eqx.field(static=True, default=FORWARD)
+    """Integration of the plant over each control interval: one step of a fixed tableau ("dopri8",
+    default; "dopri5", "tsit5", "bosh3") or "adaptive" (diffrax's adaptive Dopri8 with
+    `rtol`/`atol`; `ImplicitAdjoint` needs a fixed tableau)."""
     backward: str = eqx.field(static=True, default=ADJOINT)
+    """Integration of the backward adjoint (the sensitivities) over each interval: a tableau
+    ("bosh3", default) or "adaptive"."""
     rtol: float = eqx.field(static=True, default=1e-12)
+    """Relative tolerance of an "adaptive" integration (unused by the fixed tableaux)."""
     atol: float = eqx.field(static=True, default=1e-12)
+    """Absolute tolerance of an "adaptive" integration, in state units (km, km/s)."""
     method: ClassVar[str] = "gmpsp"
+    """The CLI's `--method` name."""
 
     def __check_init__(self):
         check_integrations(self.forward, self.backward)
+        for name in ("rtol", "atol"):
+            _check_positive(name, getattr(self, name))
 
     def run(self, params, model, *, guess="lqr", controls0=None, unrolled=False):
         return gmpsp_run(params, model, guess=guess, controls0=controls0,
@@ -254,6 +298,7 @@ class LQR(AbstractSolver):
     closed loop on the model."""
 
     method: ClassVar[str] = "lqr"
+    """The CLI's `--method` name."""
 
     def solve(self, params, model, *, guess, adjoint, verify):
         return solve_lqr(params, model=model)
@@ -273,11 +318,22 @@ class SDRE(AbstractSolver):
     cancellation of the SDC model's known term (thesis eq. 26 as printed)."""
 
     sdc: str = eqx.field(static=True, default="1", converter=sdc_form)
+    """The SDC factorisation, one of `SDC_FORMS` ("1", "1-j2", "2", "2-thesis"); the integers 1 and
+    2 are accepted."""
     design: str = eqx.field(static=True, default="nominal")
+    """Which chief the SDC model knows: "nominal" (the scenario's design chief) or "plant" (the real
+    plant's chief and J2: full model knowledge, the chapter-8 comparison)."""
     integral: bool = eqx.field(static=True, default=False)
+    """Integral action on the position error (thesis eq. 27): the SDC model is augmented with ∫(r −
+    r_d) dt, km·s."""
     integral_weight: float | None = eqx.field(static=True, default=None)
+    """Weight w of the integral states, Q_I = w·I₃ (> 0, q's units per s²); None: q·√(q/r)
+    (`sdre_tracker`)."""
     feedforward: bool = eqx.field(static=True, default=True)
+    """Cancel the SDC model's known term in the command (default); False flies the thesis' eq. 26 as
+    printed, without it."""
     method: ClassVar[str] = "sdre"
+    """The CLI's `--method` name."""
 
     def __check_init__(self):
         if self.design not in DESIGNS:
@@ -303,13 +359,23 @@ class SDRE(AbstractSolver):
 
 class FiniteSDRE(AbstractSolver):
     """Finite-time SDRE with the hard terminal constraint (thesis ch. 5.2), Q = 0; `sdc` as
-    for `SDRE`."""
+    for `SDRE`. With `[limits]` the commands are clipped, and a solve the limit kept from the
+    target ends `infeasible` (docs/methods/fsdre.md, control limits)."""
 
     sdc: str = eqx.field(static=True, default="1", converter=sdc_form)
+    """The SDC factorisation, one of `SDC_FORMS`, as for `SDRE`."""
+    terminal_tol_km: float = eqx.field(static=True, default=FSDRE_TERMINAL_TOL_KM)
+    """With `[limits]`: a solve with a clipped command whose terminal position error on the
+    model exceeds this (km) ends `infeasible`, its hard terminal constraint not met."""
     method: ClassVar[str] = "fsdre"
+    """The CLI's `--method` name."""
+
+    def __check_init__(self):
+        _check_positive("terminal_tol_km", self.terminal_tol_km)
 
     def solve(self, params, model, *, guess, adjoint, verify):
-        return solve_fsdre(params, model=model, sdc=self.sdc)
+        return solve_fsdre(params, model=model, sdc=self.sdc,
+                           terminal_tol_km=self.terminal_tol_km)
 
     def feedback(self, params):
         controller = finite_sdre(params, sdc=self.sdc)
@@ -322,8 +388,14 @@ class LQRNN(AbstractSolver):
     (default `default_lqr_nn_settings(params, posing=posing)`)."""
 
     posing: str = eqx.field(static=True, default="cancel")
+    """The posing of NN1's costate target: "cancel" (default; the control cost counted from the
+    control that cancels the identified disturbance) or "thesis" (the chapter as printed)
+    (docs/methods/lqr-nn.md, two corrections to the chapter as printed)."""
     settings: LQRNNSettings | None = None
+    """Every hyper-parameter of the controller (gains, network sizes, learning rates; arrays, so
+    vmappable); None: `default_lqr_nn_settings(params, posing=posing)`."""
     method: ClassVar[str] = "lqr-nn"
+    """The CLI's `--method` name."""
 
     def solve(self, params, model, *, guess, adjoint, verify):
         return solve_lqr_nn(params, model=model, settings=self.settings, posing=self.posing)
@@ -335,6 +407,7 @@ class IPOPT(AbstractSolver):
     Hill models "hcw", "kepler", "j2". Not jittable or differentiable."""
 
     method: ClassVar[str] = "ipopt"
+    """The CLI's `--method` name."""
 
 
 class FATROP(IPOPT):
@@ -343,6 +416,7 @@ class FATROP(IPOPT):
     structure (`sff_jax._solve.ipopt.FatropTransfer`); on the host, as `IPOPT()`."""
 
     method: ClassVar[str] = "fatrop"
+    """The CLI's `--method` name."""
 
 
 PEER_STATUS = {"Solve_Succeeded": Status.CONVERGED,
@@ -382,11 +456,51 @@ def _traced(tree) -> bool:
 def _solve_body(params, solver, model, guess, adjoint, verify):
     """The program of a solve, one per (solver, model structure, guess kind, adjoint, verify,
     N): compiled once eagerly (`sff_jax._solve.programs`), inlined under an outer `jit`
-    (`_compiled_solve`)."""
-    return solver.solve(params, model, guess=guess, adjoint=adjoint, verify=verify)
+    (`_compiled_solve`). A solve on parameters out of range (`ScenarioParams.in_range`) ends
+    `failed`."""
+    solution = solver.solve(params, model, guess=guess, adjoint=adjoint, verify=verify)
+    status = jnp.where(params.in_range(), solution.status, Status.FAILED)
+    return eqx.tree_at(lambda s: s.status, solution, status.astype(jnp.int32))
 
 
 _compiled_solve = eqx.filter_jit(_solve_body)
+
+
+def _check_params(params) -> None:
+    """Refuse what is neither a `Scenario` nor a `ScenarioParams`, saying how to make one."""
+    if isinstance(params, Scenario | ScenarioParams):
+        return
+    if isinstance(params, str):
+        raise TypeError(f"params = {params!r} is a name: pass the scenario, "
+                        f"sff_jax.get_scenario({params!r}) (a preset), "
+                        "sff_jax.load_scenario(path) (a file), or its .params()")
+    if isinstance(params, dict):
+        raise TypeError("params is a dict: build the scenario from it with "
+                        "sff_jax.scenario_from_mapping(doc) (the scenario-file layout) and "
+                        "pass that, or its .params()")
+    raise TypeError(f"params must be a Scenario (sff_jax.get_scenario, load_scenario, "
+                    f"scenario_from_mapping) or its ScenarioParams (.params()), not "
+                    f"{type(params).__name__}")
+
+
+_THROW_MESSAGES = [f"the solve did not converge: {Status.message(code)} (status "
+                   f"{Status(code).label})" for code in Status]
+"""The message `throw=True` raises for each status (indexed by its code)."""
+
+
+def _raise_unless_converged(solution: Solution, method: str) -> Solution:
+    """`throw=True`: an `EquinoxRuntimeError` saying which status the solve ended with and
+    what it means (`Status.message`; of a batch, the worst), unless every solve converged."""
+    msgs = [m.replace("the solve", f"the {method} solve") for m in _THROW_MESSAGES]
+    if not _traced(solution.status):  # eager: the plain error, without a callback's frames
+        codes = np.asarray(solution.status).reshape(-1)
+        bad = codes[codes != Status.CONVERGED]
+        if bad.size:
+            of = f" ({bad.size} of {codes.size} solves)" if codes.size > 1 else ""
+            raise eqx.EquinoxRuntimeError(msgs[min(int(bad.max()), len(msgs) - 1)] + of)
+        return solution
+    return eqx.branched_error_if(solution, solution.status != Status.CONVERGED,
+                                 jnp.clip(solution.status, 0, len(msgs) - 1), msgs)
 
 
 def solve(params: ScenarioParams | Scenario, solver: AbstractSolver, *,
@@ -396,8 +510,9 @@ def solve(params: ScenarioParams | Scenario, solver: AbstractSolver, *,
     """Solve a transfer with `solver` on `model`; the one entry point of every method.
 
     **Arguments:**
-    - `params`: a `ScenarioParams` (arrays: vmap and differentiate through it) or a `Scenario`
-      (converted with `.params()`).
+    - `params`: a `Scenario` (`get_scenario(name)`, `load_scenario(path)`,
+      `scenario_from_mapping(doc)`; converted with `.params()`) or its `ScenarioParams`
+      (arrays: vmap and differentiate through them, e.g. built by `params_with`).
     - `solver`: `MPSP(...)`, `GMPSP(...)`, `LQR()`, `SDRE(...)`, `FiniteSDRE(...)`,
       `LQRNN(...)`, `IPOPT()` or `FATROP()`.
     - `model`: a `Model` instance (built-in or your own) or a built-in name ("hcw", "kepler",
@@ -406,24 +521,32 @@ def solve(params: ScenarioParams | Scenario, solver: AbstractSolver, *,
       default), "zero", or an (N, 3) array (km/s²).
     - `adjoint`: how `jax.grad` sees an iterative solve: `ImplicitAdjoint()` (default) or
       `UnrolledAdjoint(iterations=K)`.
-    - `throw`: raise (under jit, an `EquinoxRuntimeError`) unless the solve converged, instead
-      of returning its status.
-    - `verify`: re-simulate the controls on the plant (the truth, or a user model itself);
-      False leaves the truth fields NaN (for timing the solver alone).
+    - `throw`: True raises unless the solve (every solve of a `vmap` batch) converged, with a
+      message naming the status and what it means, instead of returning it. Eagerly and under
+      `equinox.filter_jit` the error is an `equinox.EquinoxRuntimeError`; under `jax.jit` JAX
+      reports it as a `jax.errors.JaxRuntimeError` whose text holds the same message (XLA
+      runs the check as a host callback: wrap in `equinox.filter_jit` for the clean error;
+      `EQX_ON_ERROR=nan` makes it return NaN instead, `breakpoint` stops in a debugger).
+    - `verify`: True re-simulates the controls on the plant (the truth, or a user model
+      itself); False leaves the truth fields NaN (for timing the solver alone).
+
+    Parameters out of range (a value `params_with` set under a trace that breaks a scenario
+    rule, `ScenarioParams.in_range`) make the status `failed`.
 
     **Returns:** a `Solution`; under `vmap` every array field gains a leading batch axis.
     """
     if not isinstance(solver, AbstractSolver):
         raise TypeError(f"solver must be a solver object such as sff_jax.MPSP(), not "
                         f"{solver!r}")
+    _check_params(params)
     if not isinstance(adjoint, AbstractAdjoint):
         raise TypeError(f"adjoint must be ImplicitAdjoint() or UnrolledAdjoint(...), not "
                         f"{adjoint!r}")
+    _check_bool("throw", throw)
+    _check_bool("verify", verify)
     model = get_model(default_model_name(solver, params) if model is None else model)
     if not solver.iterative and not isinstance(solver, IPOPT):
-        cost = (params.objective.cost if isinstance(params, Scenario | ScenarioParams)
-                else "energy")
-        if cost == "fuel":
+        if params.objective.cost == "fuel":
             raise ValueError(f"objective.cost = 'fuel': {solver.method} is a feedback law with "
                              "no objective to choose; MPSP, GMPSP and IPOPT minimise the fuel")
     if isinstance(solver, IPOPT):
@@ -441,6 +564,5 @@ def solve(params: ScenarioParams | Scenario, solver: AbstractSolver, *,
 
             solution = eager_solve(_solve_body, params, solver, model, guess, adjoint, verify)
     if throw:
-        solution = eqx.error_if(solution, solution.status != Status.CONVERGED,
-                                f"the {solver.method} solve did not converge")
+        solution = _raise_unless_converged(solution, solver.method)
     return solution
