@@ -3,9 +3,12 @@ one line on stderr, every `--help` without JAX, Ctrl-C exit 130, and the gradien
 steps scaled to each key."""
 
 import json
+import os
 import re
+import signal
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import pytest
@@ -146,3 +149,48 @@ def test_grad_wrt_refuses_a_key_twice_or_empty(capsys, wrt, fragment):
 ])
 def test_method_lists_and_bench_limit_fraction_refused(capsys, argv, fragment):
     _refused(capsys, argv, fragment)
+
+
+def _interrupt_once_compiling(argv, started: str, tmp_path) -> tuple[int, str]:
+    """Run `python -m sff_jax ARGV` with no compilation cache in a process group of its own
+    (as a shell's job control starts it), send SIGINT two seconds after `started` appears on
+    its stderr (the compile is then under way), and return its status and stderr."""
+    env = {**os.environ, "SFF_JAX_CACHE_DIR": "off"}
+    log = tmp_path / "stderr.txt"
+    with open(log, "w", encoding="utf-8") as err:
+        proc = subprocess.Popen([sys.executable, "-m", "sff_jax", *argv], env=env,
+                                stdout=subprocess.DEVNULL, stderr=err, start_new_session=True)
+        try:
+            deadline = time.monotonic() + 120
+            while started not in log.read_text(encoding="utf-8"):
+                assert proc.poll() is None, log.read_text(encoding="utf-8")
+                assert time.monotonic() < deadline, "the command never started compiling"
+                time.sleep(0.1)
+            time.sleep(2.0)
+            os.killpg(proc.pid, signal.SIGINT)
+            code = proc.wait(timeout=300)
+        finally:
+            if proc.poll() is None:
+                os.killpg(proc.pid, signal.SIGKILL)
+                proc.wait()
+    return code, log.read_text(encoding="utf-8")
+
+
+def test_ctrl_c_while_solve_compiles_exits_130(tmp_path):
+    """Interrupted while XLA compiles, the process ended with a segmentation fault (139) once
+    the interpreter tore down under the compile threads; it exits 130 with one line."""
+    for _ in range(2):
+        code, err = _interrupt_once_compiling(["solve", "--method", "mpsp"], ": compiling",
+                                              tmp_path)
+        assert code == 130, err
+        assert err.strip().splitlines()[-1] == "sff-jax: interrupted"
+        assert "Traceback" not in err
+
+
+def test_ctrl_c_while_a_sweep_compiles_exits_130_and_cleans_up(tmp_path):
+    out = tmp_path / "new" / "deeper" / "out"
+    code, err = _interrupt_once_compiling(["sweep", "--method", "mpsp", "--e", "0.1:0.2:2",
+                                           "--out", str(out)], "0/2", tmp_path)
+    assert code == 130, err
+    assert err.strip().splitlines()[-1] == "sff-jax: interrupted"
+    assert not (tmp_path / "new").exists()  # no chunk written: every directory it made goes

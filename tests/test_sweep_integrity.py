@@ -251,3 +251,76 @@ def test_sweep_exit_status_and_rendezvous_rows(tmp_path, capsys):
         EXIT_NOT_CONVERGED
     out = capsys.readouterr().out
     assert "0/2 converged" in out and "2 not converged left out" in out
+
+
+def _cli_sweep(tmp_path, out, *axis_args, resume=False):
+    """`sff-jax sweep` of LQR on HCW over BASE (N = 100), chunks of 2: its exit status."""
+    base = tmp_path / "base.toml"
+    base.write_text(sj.scenario_to_toml(BASE))
+    return main(["sweep", "--method", "lqr", "--model", "hcw", "--scenario-file", str(base),
+                 *axis_args, "--chunk", "2", "--out", str(out), "--quiet",
+                 *(["--resume"] if resume else [])])
+
+
+def test_resume_into_a_missing_directory_is_refused(tmp_path, capsys):
+    out = tmp_path / "typo" / "s"
+    assert _cli_sweep(tmp_path, out, "--e", "0:0.1:5", resume=True) == EXIT_BAD_INPUT
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "does not exist, so there is nothing to resume" in err
+    assert not (tmp_path / "typo").exists()
+
+
+def test_a_failed_start_removes_the_parents_it_created(tmp_path, monkeypatch):
+    import sff_jax._batch.sweep as sweep
+
+    def broken(*args, **kwargs):
+        raise KeyboardInterrupt  # as a Ctrl-C while the first chunk is set up
+
+    (tmp_path / "kept").mkdir()
+    monkeypatch.setattr(sweep, "table_params", broken)
+    with pytest.raises(KeyboardInterrupt):
+        _sweep(tmp_path / "kept" / "a" / "b")
+    assert sorted(os.listdir(tmp_path)) == ["kept"] and not os.listdir(tmp_path / "kept")
+
+
+def test_resume_keeps_the_first_record_and_compares_the_sweep_not_its_spelling(tmp_path,
+                                                                              capsys):
+    """`_metadata.json` keeps the first run's record (command line, start, device) and adds
+    each resume's; `--axis chief.e=0.0:0.10:5` is the sweep `--e 0:0.1:5` started, so its
+    resume is accepted, and a different grid is still refused."""
+    out = tmp_path / "s"
+    assert _cli_sweep(tmp_path, out, "--e", "0:0.1:5") == EXIT_OK
+    first = json.loads((out / "_metadata.json").read_text())
+    os.remove(out / "chunk-00001.parquet")
+    assert _cli_sweep(tmp_path, out, "--e", "0:0.1:5", "--csv", resume=True) == EXIT_OK
+    meta = json.loads((out / "_metadata.json").read_text())
+    assert meta["command_line"] == first["command_line"]
+    assert meta["started"] == first["started"] and meta["device"] == first["device"]
+    assert len(meta["resumes"]) == 1 and "--csv" in meta["resumes"][0]["command_line"]
+    os.remove(out / "chunk-00002.parquet")
+    assert _cli_sweep(tmp_path, out, "--axis", "chief.e=0.0:0.10:5", "--seed", "3",
+                      resume=True) == EXIT_OK  # no draws: the seed changes no row
+    assert _cli_sweep(tmp_path, out, "--axis", "chief.e= 0 : .1 : 5", resume=True) == EXIT_OK
+    capsys.readouterr()
+    meta = json.loads((out / "_metadata.json").read_text())
+    assert meta["command_line"] == first["command_line"] and len(meta["resumes"]) == 3
+    given = [r["command_line"][r["command_line"].index("--axis") + 1]
+             for r in meta["resumes"][1:]]
+    assert given == ["chief.e=0.0:0.10:5", "chief.e= 0 : .1 : 5"]
+    assert len(read_sweep(str(out))) == 5
+    assert _cli_sweep(tmp_path, out, "--e", "0:0.1:6", resume=True) == EXIT_BAD_INPUT
+    assert "different sweep" in capsys.readouterr().err
+
+
+def test_read_sweep_refuses_missing_chunks_naming_them(whole, tmp_path):
+    pytest.importorskip("xarray")
+    out = tmp_path / "cut"
+    out.mkdir()
+    for name in os.listdir(whole[0]):
+        if not name.startswith("."):
+            (out / name).write_bytes((whole[0] / name).read_bytes())
+    os.remove(out / "chunk-00001.parquet")
+    for form in ("pandas", "xarray"):
+        with pytest.raises(SweepError, match=r"1 of its chunks are missing "
+                                             r"\(chunk-00001.parquet\)"):
+            read_sweep(str(out), form=form)

@@ -5,6 +5,7 @@ list) without importing it; `sff_jax._batch.sweep` builds tables and solves them
 """
 
 import dataclasses
+import re
 
 from sff_jax._batch.sweep_dir import SweepError
 
@@ -61,3 +62,37 @@ def axis_key(name: str) -> str:
         raise SweepError(f"unknown axis {name!r}: axes are the scenario keys "
                          f"{', '.join(AXES)} (aliases {', '.join(AXIS_ALIASES)})")
     return key
+
+
+_NUM = r"[-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?"
+_GRID = re.compile(rf"^\s*({_NUM})\s*:\s*({_NUM})\s*:\s*(\d+)\s*$")
+_DIST = re.compile(rf"^\s*(uniform|normal)\s*\(\s*({_NUM})\s*,\s*({_NUM})\s*\)\s*$")
+_VALUE = re.compile(rf"^\s*({_NUM})\s*$")
+"""An axis spec's forms: a grid START:STOP:COUNT, a distribution, one value."""
+
+
+def canonical_spec(spec: str) -> str:
+    """An axis spec in one spelling: its numbers as floats (`0.20` and `.2` are `0.2`), no
+    spaces; a spec of none of the forms is returned as it is."""
+    if m := _GRID.match(spec):
+        return f"{float(m[1])!r}:{float(m[2])!r}:{int(m[3])}"
+    if m := _DIST.match(spec):
+        return f"{m[1]}({float(m[2])!r},{float(m[3])!r})"
+    if m := _VALUE.match(spec):
+        return repr(float(m[1]))
+    return spec
+
+
+def canonical_identity(identity: dict) -> dict:
+    """A sweep identity (`sweep_dir.sweep_identity`) with its `inputs` resolved: the axes by
+    their keys (a short flag's alias is its key), in registry order, each spec in one spelling
+    (`canonical_spec`), and no seed when nothing is drawn (`samples` None: the seed changes no
+    row). Two identities that differ only in how the same sweep was spelled are then equal."""
+    inputs = dict(identity.get("inputs") or {})
+    axes = inputs.get("axes")
+    if isinstance(axes, dict):
+        given = {axis_key(str(name)): canonical_spec(str(spec)) for name, spec in axes.items()}
+        inputs["axes"] = {key: given[key] for key in AXES if key in given}
+    if inputs.get("samples") is None and "seed" in inputs:
+        inputs["seed"] = None
+    return {**identity, "inputs": inputs}

@@ -38,14 +38,24 @@ import hashlib
 import json
 import math
 import os
-import re
+import time
 
 import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
 
-from sff_jax._batch.axes import AXES, AXIS_ALIASES, J2_COLUMN, AxisSpec, axis_key  # noqa: F401
+from sff_jax._batch.axes import (  # noqa: F401  (AxisSpec re-exported)
+    _DIST,
+    _GRID,
+    _VALUE,
+    AXES,
+    AXIS_ALIASES,
+    J2_COLUMN,
+    AxisSpec,
+    axis_key,
+    canonical_identity,
+)
 from sff_jax._batch.sweep_dir import (
     IDENTITY_KEY,
     LEGACY_METADATA,
@@ -59,6 +69,8 @@ from sff_jax._batch.sweep_dir import (
     metadata_path,
     partial_path,
     prepare_directory,
+    read_metadata,
+    remove_directories,
     sweep_identity,
     warn,
 )
@@ -76,10 +88,6 @@ from sff_jax._solve.solvers import solve
 from sff_jax._solve.timed import METHODS, default_model, method_solver
 from sff_jax._static_programming.iteration import IterationOptions
 
-_NUM = r"[-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?"
-_GRID = re.compile(rf"^\s*({_NUM})\s*:\s*({_NUM})\s*:\s*(\d+)\s*$")
-_DIST = re.compile(rf"^\s*(uniform|normal)\s*\(\s*({_NUM})\s*,\s*({_NUM})\s*\)\s*$")
-_VALUE = re.compile(rf"^\s*({_NUM})\s*$")
 J2_CHOICES = ("on", "off", "both")
 
 
@@ -448,16 +456,18 @@ def _chunk_rows(i: int, chunk: int, n_rows: int) -> slice:
     return slice(i * chunk, min((i + 1) * chunk, n_rows))
 
 
-def _undo_start(out_dir: str, created: bool) -> None:
+def _undo_start(out_dir: str, created) -> None:
     """Remove what a sweep that failed before writing any chunk wrote (its metadata, and the
-    directory if it created it), so that it does not block the corrected rerun."""
+    directories it created: `prepare_directory`'s list, innermost first, or True for
+    `out_dir` alone), so that it does not block the corrected rerun and leaves no empty
+    parents of `--out a/b` behind."""
     meta = os.path.join(out_dir, METADATA)
     for path in (meta, partial_path(meta)):
         with contextlib.suppress(FileNotFoundError):
             os.remove(path)
-    if created:
-        with contextlib.suppress(OSError):
-            os.rmdir(out_dir)  # only if nothing else is in it
+    if created is True:
+        created = [out_dir]
+    remove_directories(created or [])  # each only if nothing else is in it
 
 
 def run_sweep(base: Scenario, table: dict[str, np.ndarray], out_dir: str, *, method: str,
@@ -492,14 +502,16 @@ def run_sweep(base: Scenario, table: dict[str, np.ndarray], out_dir: str, *, met
     digest = table_digest(table)
     options_record = _options_record(options)
     inputs = {k: (metadata or {}).get(k) for k in ("axes", "seed", "samples", "j2")}
-    identity = sweep_identity(base, method, options_record, digest, chunk, inputs)
+    identity = canonical_identity(sweep_identity(base, method, options_record, digest, chunk,
+                                                 inputs))
     tag = identity_digest(identity)
     # Several processes: the first prepares the directory and writes the metadata, the others
     # wait for it and then join it as a resume of the same sweep (identity checked).
     first = jax.process_index() == 0
     if not first:
         barrier("sff_jax sweep: directory ready")
-    created = prepare_directory(out_dir, identity, resume=resume or not first)
+    created = prepare_directory(out_dir, identity, resume=resume or not first,
+                                canonical=canonical_identity)
     meta_path = os.path.join(out_dir, METADATA)
     fresh = not os.path.exists(metadata_path(out_dir))
     try:
@@ -510,13 +522,21 @@ def run_sweep(base: Scenario, table: dict[str, np.ndarray], out_dir: str, *, met
         raise
     written = 0
     try:
-        record = {
-            **(metadata or {}), "method": method, "options": options_record,
-            "base_scenario": base.summary(), "rows": n_rows, "chunk": chunk,
-            "chunks": n_chunks, "table_digest": digest, "columns": list(table),
-            "identity": identity, **environment(), "process_index": jax.process_index(),
-            "process_count": jax.process_count(),
-        }
+        run = {"command_line": (metadata or {}).get("command_line"),
+               "started": time.strftime("%Y-%m-%dT%H:%M:%S%z"), **environment(),
+               "process_count": jax.process_count()}
+        if not fresh:  # a resume: the first run's record stays, this run's is added to it
+            record = read_metadata(out_dir)
+            record["resumes"] = [*record.get("resumes", []), run]
+        else:
+            record = {
+                **(metadata or {}), "started": run["started"], "method": method,
+                "options": options_record,
+                "base_scenario": base.summary(), "rows": n_rows, "chunk": chunk,
+                "chunks": n_chunks, "table_digest": digest, "columns": list(table),
+                "identity": identity, **environment(), "process_index": jax.process_index(),
+                "process_count": jax.process_count(),
+            }
         if jax.process_index() == 0:
             with open(partial_path(meta_path), "w", encoding="utf-8") as f:
                 json.dump(record, f, indent=2)
@@ -598,7 +618,8 @@ SWEEP_FORMS = ("pandas", "xarray")
 def read_sweep(out_dir: str, form: str = "pandas"):
     """All chunk files of a sweep as one pandas DataFrame sorted by scenario index, or with
     `form="xarray"` a grid sweep as an `xarray.Dataset` (`grid_dataset`). A chunk that cannot
-    be read is a `SweepError` naming the file."""
+    be read is a `SweepError` naming the file, and so are missing chunks (of the count its
+    `_metadata.json` records): no partial table is returned as if it were the sweep."""
     if form not in SWEEP_FORMS:
         raise ValueError(f"form={form!r}: choose one of {', '.join(SWEEP_FORMS)}")
     df = _read_rows(out_dir)
@@ -640,9 +661,18 @@ def _read_rows(out_dir: str):
 
     if not os.path.isdir(out_dir):
         raise SweepError(f"{out_dir}: no such directory")
-    files = [path for _, path in sorted(chunk_files(out_dir).items())]
+    present = chunk_files(out_dir)
+    files = [path for _, path in sorted(present.items())]
     if not files:
         raise SweepError(f"{out_dir}: no sweep results (chunk-*.parquet)")
+    if os.path.exists(metadata_path(out_dir)):  # how many chunks the sweep has
+        missing = [i for i in range(int(read_metadata(out_dir).get("chunks", 0)))
+                   if i not in present]
+        if missing:
+            names = ", ".join(os.path.basename(chunk_path(out_dir, i)) for i in missing[:5])
+            more = f" and {len(missing) - 5} more" if len(missing) > 5 else ""
+            raise SweepError(f"{out_dir}: {len(missing)} of its chunks are missing ({names}"
+                             f"{more}); rerun the sweep with --resume to compute them")
     tables = []
     for path in files:
         try:

@@ -171,24 +171,55 @@ def read_metadata(out_dir: str) -> dict:
     return record
 
 
-def prepare_directory(out_dir: str, identity: dict, *, resume: bool) -> bool:
+def missing_directories(path: str) -> list[str]:
+    """`path` and those of its parents that do not exist, innermost first: what
+    `os.makedirs(path)` creates, and what a failed start removes again."""
+    missing, path = [], os.path.abspath(path)
+    while not os.path.exists(path):
+        missing.append(path)
+        parent = os.path.dirname(path)
+        if parent == path:
+            break
+        path = parent
+    return missing
+
+
+def remove_directories(created: list[str]) -> None:
+    """Remove the directories of `missing_directories`, innermost first, each only if it is
+    empty (what is left in one keeps it and its parents)."""
+    for path in created:
+        try:
+            os.rmdir(path)
+        except OSError:
+            return
+
+
+def prepare_directory(out_dir: str, identity: dict, *, resume: bool,
+                      canonical=None) -> list[str]:
     """Check that `out_dir` may receive this sweep and create it if needed.
 
-    **Returns:** whether the directory was created here (so a sweep that fails before writing
-    any chunk can remove it). Raises `SweepError` for an unusable path, a new sweep into a
-    directory that holds one, or a resume into a directory of another sweep."""
+    **Returns:** the directories created here, `out_dir` and any missing parents, innermost
+    first (empty, so false, when it existed), so that a sweep that fails before writing any
+    chunk can remove them (`remove_directories`). Raises `SweepError` for an unusable path, a
+    new sweep into a directory that holds one, a resume into a directory that does not exist,
+    or a resume into a directory of another sweep. `canonical(identity)`, where given, puts
+    the recorded identity in the form `identity` is in before they are compared (the sweeps
+    resolve how the axes were spelled)."""
     if not str(out_dir).strip():
         raise SweepError("--out is empty (an unset shell variable?): give a directory")
     if os.path.exists(out_dir) and not os.path.isdir(out_dir):
         raise SweepError(f"--out {out_dir}: exists and is not a directory")
-    created = False
-    if not os.path.isdir(out_dir):
+    if resume and not os.path.isdir(out_dir):
+        raise SweepError(f"--resume: {out_dir} does not exist, so there is nothing to resume "
+                         "(check the path, or start the sweep without --resume)")
+    created = missing_directories(out_dir)
+    if created:
         try:
             os.makedirs(out_dir)
         except OSError as err:
+            remove_directories(created)
             raise SweepError(f"--out {out_dir}: cannot create the directory "
                              f"({err.strerror})") from None
-        created = True
     if not os.access(out_dir, os.W_OK | os.X_OK):
         raise SweepError(f"--out {out_dir}: the directory is not writable")
     has_meta = os.path.exists(metadata_path(out_dir))
@@ -215,7 +246,8 @@ def prepare_directory(out_dir: str, identity: dict, *, resume: bool) -> bool:
     if "identity" not in old:
         raise SweepError(f"--resume: {metadata_path(out_dir)} records no sweep "
                          "identity (written by an older sff_jax): start a new sweep")
-    diff = identity_difference(old["identity"], identity)
+    recorded = old["identity"] if canonical is None else canonical(old["identity"])
+    diff = identity_difference(recorded, identity)
     if diff is not None:
         raise SweepError(f"--resume: {out_dir} holds a different sweep ({diff})")
     return created
