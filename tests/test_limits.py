@@ -220,6 +220,47 @@ def test_a_limit_below_what_the_transfer_needs_is_infeasible(unbounded_ecc, meth
         s.limits.u_max_km_s2 * (1 + 1e-12)
 
 
+@pytest.fixture(scope="module")
+def short_ecc():
+    """thesis-mpsp-ecc with t_f = 300 s (N = 300) and its unbounded MPSP-RK4 peaks."""
+    s = sj.get_scenario("thesis-mpsp-ecc").replace(tf_s=300.0)
+    U = np.asarray(sj.solve(s.params(), sj.MPSP(), model="kepler", verify=False).controls)
+    return s, {"box": np.abs(U).max(), "ball": np.linalg.norm(U, axis=1).max()}
+
+
+def test_fatrop_with_box_limits_returns_admissible_controls_at_the_bounded_optimum(short_ecc):
+    """fatrop relaxes its inequalities by 1e-8: its controls overshot u_max by 1e-8 relative
+    and so reported an effort 1e-9 below the exact bounded optimum. Now every |u_i| ≤ u_max,
+    the effort is not below MPSP-RK4's bounded optimum on the same problem (the exact one) and
+    equals it to 1e-12, and the states are the RK4 map's under the returned controls."""
+    pytest.importorskip("casadi")
+    from sff_jax._solve.ipopt import FatropTransfer
+
+    base, peaks = short_ecc
+    s = base.replace(limits=sj.Limits(0.8 * peaks["box"], "box"))
+    exact = float(sj.solve(s.params(), sj.MPSP(), model="kepler", verify=False).effort)
+    problem = FatropTransfer.for_scenario(s, "kepler")
+    result = problem.solve(s)
+    assert result.status == "Solve_Succeeded"
+    assert np.abs(result.controls).max() <= s.limits.u_max_km_s2
+    assert exact * (1 - 1e-13) <= result.effort <= exact * (1 + 1e-12)
+    np.testing.assert_array_equal(result.states,
+                                  problem.rollout(result.states[0], result.controls))
+    assert np.abs(result.states[-1] - np.asarray(sj.target_state(s.params()))).max() <= 1e-9
+
+
+def test_fatrop_reports_an_infeasible_limit_as_infeasible(short_ecc):
+    """At 5 % of the peak no admissible history reaches the target: fatrop, which has no
+    infeasibility test of its own, stops `failed`; IPOPT's restoration phase proves the same
+    problem infeasible, so the peer says `infeasible` as the IPOPT peer does."""
+    pytest.importorskip("casadi")
+    base, peaks = short_ecc
+    s = base.replace(limits=sj.Limits(0.05 * peaks["box"], "box"))
+    sol = sj.solve(s, sj.FATROP(), model="kepler")
+    assert int(sol.status) == sj.Status.INFEASIBLE
+    assert np.abs(np.asarray(sol.controls)).max() <= s.limits.u_max_km_s2
+
+
 def test_cli_exits_with_the_non_convergence_status_when_infeasible(tmp_path, capsys,
                                                                     unbounded_ecc):
     import json

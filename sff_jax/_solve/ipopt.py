@@ -113,6 +113,9 @@ class IpoptResult:
     iterations: int
     build_s: float
     solve_s: float
+    note: str = ""
+    """How the result was made honest, where it was (fatrop with limits: the projection onto
+    the bound, IPOPT's infeasibility verdict)."""
 
 
 class IpoptTransfer:
@@ -164,6 +167,7 @@ class IpoptTransfer:
         k4 = fw(x + dt * k3, u, c3)
         step = ca.Function("F", [x, u, c1, c2, c3, *extra],
                            [x + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)])
+        self._step, self._hcw = step, bool(extra)
         self._X, self._V = self._shooting(ca, opti, step, extra)
         if cost == "energy":
             opti.minimize(0.5 * dt * self._r * self._u_scale**2 * ca.sumsqr(self._V))
@@ -267,9 +271,11 @@ class IpoptTransfer:
         opti = self._opti
         times = skipped * self.dt + self.dt * np.arange(self.n_steps)
         sub = np.stack([times, times + self.dt / 2, times + self.dt], axis=1).reshape(-1)
-        opti.set_value(self._chief, _chief_numbers(scenario, sub).T)
+        self._chief_value = _chief_numbers(scenario, sub).T
+        opti.set_value(self._chief, self._chief_value)
         start = np.asarray(initial_state(p)) if x0 is None else np.asarray(x0, dtype=float)
         opti.set_value(self._x0, start)
+        self._x0_value = start
         opti.set_value(self._xf, np.asarray(target_state(p)))
         opti.set_value(self._omega, float(p.dynamics.mean_motion))
         opti.set_value(self._r, scenario.r_weight)
@@ -294,12 +300,28 @@ class IpoptTransfer:
             V, X = np.asarray(opti.debug.value(self._V)).T, np.asarray(opti.debug.value(self._X)).T
         U = scale * V
         solve_s = time.perf_counter() - t0
+        return self._result(U, X, self._status(stats), int(stats.get("iter_count", -1)),
+                            solve_s)
+
+    def _result(self, U, X, status: str, iterations: int, solve_s: float,
+                note: str = "") -> IpoptResult:
+        """The result of controls U (N, 3) and states X (N+1, 6), its effort and Δv from U."""
         return IpoptResult(controls=U, states=X, effort=float(np.sum(U**2) * self.dt),
                            delta_v=float(self.dt * (np.abs(U).sum() if self.fuel_norm == "box"
                                                     else np.linalg.norm(U, axis=1).sum())),
-                           status=self._status(stats),
-                           iterations=int(stats.get("iter_count", -1)), build_s=self.build_s,
-                           solve_s=solve_s)
+                           status=status, iterations=iterations, build_s=self.build_s,
+                           solve_s=solve_s, note=note)
+
+    def rollout(self, x0: np.ndarray, U: np.ndarray) -> np.ndarray:
+        """The states X_0…X_N (N+1, 6) of the problem's own RK4 map under U (N, 3) from x0,
+        on the chief of the last `solve`."""
+        c = self._chief_value
+        X = [np.asarray(x0, dtype=float)]
+        omega = [float(self._opti.value(self._omega))] if self._hcw else []
+        for k in range(self.n_steps):
+            X.append(np.asarray(self._step(X[-1], U[k], c[:, 3 * k], c[:, 3 * k + 1],
+                                           c[:, 3 * k + 2], *omega)).reshape(-1))
+        return np.stack(X)
 
 
 def solve_ipopt(scenario: Scenario, model: str = "kepler") -> IpoptResult:
@@ -318,17 +340,40 @@ def solve_ipopt(scenario: Scenario, model: str = "kepler") -> IpoptResult:
                                build_s=fuel.build_s + energy.build_s)
 
 
+FATROP_BOUND_RELAX = 1e-8
+"""fatrop relaxes every inequality by this much and has no option to stop it (IPOPT's
+`bound_relax_factor` has no fatrop counterpart): with |V_i| ≤ 1 it returns |V_i| up to
+1 + 1.0e-8, with |V|² ≤ 1 up to 1 + 1e-8 (thesis-mpsp-ecc, t_f = 300 s, 80 % of the peak).
+`FatropTransfer` declares the bounds this much tighter, so what it returns is admissible."""
+
+FATROP_BOUNDED_TOL = 1e-10
+"""fatrop's convergence tolerance with limits. Its dual infeasibility is unscaled (IPOPT scales
+the NLP first) and the bounded problem's objective is ~1e4 in the scaled controls V: at the
+unbounded problem's 1e-12 it cycles at its smallest barrier parameter with a dual
+infeasibility of 5e-9 and ends `failed` (box limits at 80 % of the peak, thesis-mpsp-ecc,
+t_f = 300 s); at 1e-10 it converges in 14 iterations to an effort 5e-14 above the exact
+bounded optimum (MPSP's)."""
+
+
 class FatropTransfer(IpoptTransfer):
     """The same parametric problem, declared stage by stage for CasADi's fatrop plugin
     (`structure_detection="auto"`): per stage k the variables X_k, V_k in that order, then the
     shooting constraint X_{k+1} = F(X_k, U_k) first and the stage's own constraints after it
     (X_0 given at stage 0, the limits on V_k), X_N = X*(t_f) at the last stage. Controls are
-    unscaled without limits, as for IPOPT."""
+    unscaled without limits, as for IPOPT.
+
+    With limits, fatrop runs to `FATROP_BOUNDED_TOL`, and the bounds are declared
+    `FATROP_BOUND_RELAX` tighter (|V_i| ≤ 1 − 1e-8,
+    |V|² ≤ 1 − 1e-8) so that fatrop's relaxation lands on them; the returned controls are then
+    projected onto the bound exactly (a change at rounding level), the states re-run through
+    the same RK4 map under them, and the effort and Δv computed from them: every number
+    reported is that of an admissible control history."""
 
     nlp_solver = "fatrop"
 
     def _shooting(self, ca, opti, step, extra):
         n_steps, c = self.n_steps, self._chief
+        bound = 1.0 - FATROP_BOUND_RELAX
         xs, vs = [], []
         for k in range(n_steps + 1):
             xs.append(opti.variable(6))
@@ -341,11 +386,28 @@ class FatropTransfer(IpoptTransfer):
             if k == 0:
                 opti.subject_to(xs[0] == self._x0)
             if self.norm == "box":
-                opti.subject_to(opti.bounded(-1.0, vs[k], 1.0))
+                opti.subject_to(opti.bounded(-bound, vs[k], bound))
             elif self.norm == "ball":
-                opti.subject_to(ca.sumsqr(vs[k]) <= 1.0)
+                opti.subject_to(ca.sumsqr(vs[k]) <= bound)
         opti.subject_to(xs[-1] == self._xf)
         return ca.horzcat(*xs), ca.horzcat(*vs)
+
+    def solve(self, scenario: Scenario, controls0: np.ndarray | None = None, *,
+              x0: np.ndarray | None = None, t0_s: float = 0.0) -> IpoptResult:
+        """As `IpoptTransfer.solve`; with limits, the controls projected onto the bound and
+        the states and metrics recomputed from them (class doc)."""
+        result = super().solve(scenario, controls0, x0=x0, t0_s=t0_s)
+        if scenario.limits is None:
+            return result
+        u_max = float(scenario.limits.u_max_km_s2)
+        U = result.controls
+        if self.norm == "box":
+            U = np.clip(U, -u_max, u_max)
+        else:
+            U = U * np.minimum(1.0, u_max / np.maximum(np.linalg.norm(U, axis=1), 1e-300))[:, None]
+        X = self.rollout(self._x0_value, U)
+        return self._result(U, X, result.status, result.iterations, result.solve_s,
+                            note="controls projected onto the bound, states re-run")
 
     def _status(self, stats) -> str:
         """fatrop returns an integer code with `success`: success is reported as IPOPT's
@@ -356,11 +418,29 @@ class FatropTransfer(IpoptTransfer):
         return f"{stats.get('unified_return_status')} (fatrop code {stats.get('return_status')})"
 
     def _choose_solver(self, opti, tol):
+        if self.norm is not None:
+            tol = max(tol, FATROP_BOUNDED_TOL)
         opti.solver("fatrop", {"structure_detection": "auto", "expand": True,
                                "print_time": False, "debug": False,
                                "fatrop": {"print_level": 0, "tol": tol, "max_iter": 200}})
 
 
 def solve_fatrop(scenario: Scenario, model: str = "kepler") -> IpoptResult:
-    """Build and solve the scenario's discretised problem with fatrop (`FatropTransfer`)."""
-    return FatropTransfer.for_scenario(scenario, model).solve(scenario)
+    """Build and solve the scenario's discretised problem with fatrop (`FatropTransfer`).
+
+    fatrop has no infeasibility detection of its own: a bounded solve it does not finish is
+    put to IPOPT on the same problem (`solve_ipopt`), and reported
+    `Infeasible_Problem_Detected` when IPOPT's restoration phase proves it infeasible — the
+    test the IPOPT peer's `infeasible` rests on — with fatrop's own iterate, both solves'
+    time and iterations, and a `note` saying so; otherwise fatrop's status stands (`failed`)."""
+    result = FatropTransfer.for_scenario(scenario, model).solve(scenario)
+    if scenario.limits is None or result.status == "Solve_Succeeded":
+        return result
+    verdict = solve_ipopt(scenario, model)
+    if verdict.status != "Infeasible_Problem_Detected":
+        return result
+    return dataclasses.replace(
+        result, status=verdict.status, iterations=result.iterations + verdict.iterations,
+        solve_s=result.solve_s + verdict.solve_s,
+        note=(result.note + "; " if result.note else "") + "fatrop stopped with "
+        f"{result.status}; IPOPT's restoration phase proved the bounded problem infeasible")
