@@ -35,7 +35,8 @@ SCENARIO_KEYS: tuple[str, ...] = (
     "limits.u_max_km_s2",
 )
 """Every numeric scenario-file key: the names of inputs everywhere (`params_with` and
-`check_gradient` in Python, the command line's `grad --wrt` and `sweep --axis`)."""
+`solve_gradient(wrt=...)` in Python, the command line's `grad --wrt` and
+`sweep --axis`)."""
 
 
 def _plant_follows(scenario: Scenario, field: str) -> bool:
