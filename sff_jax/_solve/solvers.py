@@ -413,7 +413,9 @@ class IPOPT(AbstractSolver):
 class FATROP(IPOPT):
     """The structure-exploiting peer: CasADi + fatrop on the same RK4-discretised problem,
     declared stage by stage so fatrop's Riccati-based solver sees the optimal-control
-    structure (`sff_jax._solve.ipopt.FatropTransfer`); on the host, as `IPOPT()`."""
+    structure (`sff_jax._solve.ipopt.FatropTransfer`); on the host, as `IPOPT()`. With
+    `[limits]` its controls are admissible and its `infeasible` is IPOPT's verdict; ball limits
+    end `failed` (fatrop does not converge on them: docs/methods/mpsp.md)."""
 
     method: ClassVar[str] = "fatrop"
     """The CLI's `--method` name."""
@@ -422,7 +424,8 @@ class FATROP(IPOPT):
 PEER_STATUS = {"Solve_Succeeded": Status.CONVERGED,
                "Infeasible_Problem_Detected": Status.INFEASIBLE}
 """The peers' return statuses that map to a `Status` other than `failed` (IPOPT's; fatrop's
-success is reported as IPOPT's `Solve_Succeeded`, any other end as `failed`)."""
+success is reported as IPOPT's `Solve_Succeeded`, a bounded problem IPOPT then proves
+infeasible as `Infeasible_Problem_Detected` (`solve_fatrop`), any other end as `failed`)."""
 
 
 def _peer_solution(scenario: Scenario, model: Model, peer: IPOPT) -> Solution:
