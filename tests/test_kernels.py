@@ -11,7 +11,7 @@ import pytest
 import reference
 
 import sff_jax as sj
-from sff_jax._dynamics.rk import TABLEAUX, rk_step, stage_nodes
+from sff_jax._dynamics.rk import TABLEAUX, rk_step, rk_step_looped, stage_nodes
 from sff_jax._runtime.xla_flags import SMALL_LOOP_OPTION, VECTOR_WIDTH_FLAG, configure_xla_flags
 from sff_jax._static_programming import batch_last as _batch_last
 from sff_jax._static_programming import hill_kernel as _hill_kernel
@@ -147,7 +147,7 @@ def test_truth_stage_loop_jacobians_equal_the_unrolled_steps():
 
 
 @pytest.mark.parametrize("method", list(TABLEAUX))
-def test_unrolled_rk_step_equals_diffrax_step(method):
+def test_unrolled_and_looped_rk_steps_equal_diffrax_step(method):
     # A time-dependent, nonlinear test field with a pytree state.
     def field(t, y):
         return {"x": jnp.stack([y["x"][1], -jnp.sin(y["x"][0]) + 0.1 * jnp.cos(t)]),
@@ -156,6 +156,7 @@ def test_unrolled_rk_step_equals_diffrax_step(method):
     y0 = {"x": jnp.array([0.3, -0.2]), "s": jnp.array(0.0)}
     t0, h = 0.7, 0.05
     ours = rk_step(field, t0 + stage_nodes(method) * h, y0, h, method)
+    looped = rk_step_looped(field, t0 + stage_nodes(method) * h, y0, h, method)
     solver = {"dopri8": diffrax.Dopri8(), "dopri5": diffrax.Dopri5(),
               "tsit5": diffrax.Tsit5(), "bosh3": diffrax.Bosh3()}[method]
     term = diffrax.ODETerm(lambda t, y, args: field(t, y))
@@ -163,6 +164,7 @@ def test_unrolled_rk_step_equals_diffrax_step(method):
     ref = solver.step(term, t0, t0 + h, y0, None, state, False)[0]
     for key in y0:
         np.testing.assert_allclose(ours[key], ref[key], rtol=1e-14, atol=1e-16)
+        np.testing.assert_allclose(looped[key], ours[key], rtol=1e-15, atol=1e-17)
 
 
 def test_fixed_step_gmpsp_equals_adaptive_gmpsp():

@@ -22,10 +22,11 @@ RK4_STAGES = (0.0, 0.5, 0.5, 1.0)
 RK4_WEIGHTS = (1.0, 2.0, 2.0, 1.0)
 """Each stage's slope's weight in the step, over 6."""
 STAGE_LOOP_MODELS = (InertialTruth,)
-"""Models whose RK4 step Jacobians are taken through the four stages as a loop (one copy of
-the field's derivative in the program) rather than unrolled: the inertial truth, whose field is
-long enough that the loop compiles in a third of the time and runs no slower; the Hill models
-run markedly slower through a loop (docs/performance.md, compiling a first solve)."""
+"""Models whose Runge–Kutta steps run their stages as a loop (one copy of the field, and of its
+derivative, in the program) rather than unrolled: the inertial truth, whose field is long
+enough that the loop compiles in a third of the time and runs no slower. The Hill models run
+markedly slower through a loop and keep the unrolled stages (docs/performance.md, a first
+solve's compile)."""
 
 
 def chiefs_at_nodes(model: Model, params: DynamicsParams, n_steps: int, dt: ScalarLike,
@@ -92,6 +93,8 @@ class DiscreteMap(eqx.Module):
         f = self.model.field
         if self.scheme == "euler":
             return x + dt * f(chief[0], x, u, params)
+        if type(self.model) in STAGE_LOOP_MODELS:
+            return self._looped_step(chief, x, u, params, dt)
         c0, ch, c1 = chief
         k1 = f(c0, x, u, params)
         k2 = f(ch, x + 0.5 * dt * k1, u, params)
@@ -103,18 +106,15 @@ class DiscreteMap(eqx.Module):
                   params: DynamicsParams, dt: ScalarLike) -> tuple[Array, Array]:
         """(∂F_k/∂X_k (N, n, n), ∂F_k/∂U_k (N, n, m)) of every step at once about the
         states X_0…X_N under `controls`: one `jax.jacfwd` of `step`, vectorised over the steps.
-        The RK4 stages stay unrolled except for `STAGE_LOOP_MODELS` (the inertial truth),
-        whose Jacobians are taken through the stages as a loop."""
-        step = self._looped_step if type(self.model) in STAGE_LOOP_MODELS else self.step
-        jac = jax.vmap(jax.jacfwd(step, argnums=(1, 2)), in_axes=(0, 0, 0, None, None))
+        For `STAGE_LOOP_MODELS` (the inertial truth) the step, and so its derivative, runs the
+        RK4 stages as a loop."""
+        jac = jax.vmap(jax.jacfwd(self.step, argnums=(1, 2)), in_axes=(0, 0, 0, None, None))
         return jac(chiefs, states[:-1], controls, params, dt)
 
     def _looped_step(self, chief, x: Array, u: Control, params: DynamicsParams,
                      dt: ScalarLike) -> Array:
-        """`step` (RK4) with its four stages as one `lax.scan`: the same operations in the same
-        order (`STAGE_LOOP_MODELS`)."""
-        if self.scheme == "euler":
-            return self.step(chief, x, u, params, dt)
+        """The RK4 step with its four stages as one `lax.scan`: the operations of the unrolled
+        step in the same order, so the same result (`STAGE_LOOP_MODELS`)."""
         c0, ch, c1 = chief
         stage_chiefs = jax.tree.map(lambda a, b, c: jnp.stack([a, b, b, c]), c0, ch, c1)
         starts, weights = jnp.asarray(RK4_STAGES), jnp.asarray(RK4_WEIGHTS)

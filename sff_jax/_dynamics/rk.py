@@ -12,6 +12,7 @@ from collections.abc import Callable
 
 import diffrax
 import jax
+import jax.numpy as jnp
 import numpy as np
 
 TABLEAUX = {"dopri8": diffrax.Dopri8.tableau, "dopri5": diffrax.Dopri5.tableau,
@@ -50,3 +51,26 @@ def rk_step(field: Callable, stage_args, y0, h, method: str = "dopri8"):
     for i, a_row in enumerate(tab.a_lower):
         ks.append(field(arg(i + 1), _axpy(y0, h, np.asarray(a_row), ks)))
     return _axpy(y0, h, np.asarray(tab.b_sol), ks)
+
+
+def rk_step_looped(field: Callable, stage_args, y0, h, method: str = "dopri8"):
+    """`rk_step` with the stages as one `lax.fori_loop` over the tableau's rows (the slopes
+    kept in a (stages, …) array): one copy of `field` in the program instead of one per
+    stage. The same step to rounding (the stage sums run over every coefficient, zeros
+    included); for fields long enough that the unrolled stages dominate the compile
+    (`sff_jax._dynamics.discrete.STAGE_LOOP_MODELS`)."""
+    tab = TABLEAUX[method]
+    s = len(tab.a_lower) + 1
+    a = np.zeros((s, s))
+    for i, row in enumerate(tab.a_lower):
+        a[i + 1, :len(row)] = row
+    a, b = jnp.asarray(a), jnp.asarray(np.asarray(tab.b_sol, dtype=float))
+
+    def stage(i, ks):
+        y = jax.tree.map(lambda y_, k: y_ + h * jnp.tensordot(a[i], k, 1), y0, ks)
+        k_i = field(jax.tree.map(lambda arg: jnp.asarray(arg)[i], stage_args), y)
+        return jax.tree.map(lambda K, k: K.at[i].set(k), ks, k_i)
+
+    ks = jax.tree.map(lambda y_: jnp.zeros((s, *jnp.shape(y_)), jnp.result_type(y_)), y0)
+    ks = jax.lax.fori_loop(0, s, stage, ks)
+    return jax.tree.map(lambda y_, k: y_ + h * jnp.tensordot(b, k, 1), y0, ks)

@@ -29,12 +29,13 @@ import numpy as np
 
 from sff_jax._dynamics.discrete import (
     RK4_NODES,
+    STAGE_LOOP_MODELS,
     DiscreteMap,
     chiefs_at_nodes,
     reset_rollout,
 )
 from sff_jax._dynamics.model import Model, default_plant, get_model
-from sff_jax._dynamics.rk import TABLEAUX, rk_step, stage_nodes
+from sff_jax._dynamics.rk import TABLEAUX, rk_step, rk_step_looped, stage_nodes
 from sff_jax._dynamics.simulate import Integrator, simulate
 from sff_jax._scenario.params import ScenarioParams
 from sff_jax._scenario.relative_orbit import initial_state, target_state
@@ -85,11 +86,19 @@ def _solver_chiefs(model: Model, params, n_steps: int, dt, forward: str, adjoint
     return guess, fwd, adj
 
 
+def _stepper(model: Model):
+    """The Runge–Kutta step for `model`'s fixed-step integrations: the stages as a loop for
+    `STAGE_LOOP_MODELS` (the inertial truth), unrolled for the others (`rk_step`)."""
+    return rk_step_looped if type(model) in STAGE_LOOP_MODELS else rk_step
+
+
 def fixed_step_rollout(model: Model, params, x0, U, dt, method: str, chiefs, reset=None):
     """Model states X_0…X_N (N+1, n): one `method` step per ZOH interval. `reset = (k, x_k)`:
     the state set to x_k at step k (a re-plan, `reset_rollout`)."""
+    rk = _stepper(model)
+
     def step(chief, x, u):
-        return rk_step(lambda c, y: model.field(c, y, u, params), chief, x, dt, method)
+        return rk(lambda c, y: model.field(c, y, u, params), chief, x, dt, method)
 
     return reset_rollout(step, x0, chiefs, U, reset)
 
@@ -135,8 +144,8 @@ def _sensitivities(model: Model, dyn, dt, U, states, method: str, chiefs, integr
 
             (_, W_k, S), _ = integrator.solve_interval(field, y0, u, t1, t1 - dt)
         else:
-            _, W_k, S = rk_step(lambda c, y: _adjoint_rhs(model, dyn, c, y, u), chief, y0, -dt,
-                                method)
+            _, W_k, S = _stepper(model)(lambda c, y: _adjoint_rhs(model, dyn, c, y, u), chief,
+                                        y0, -dt, method)
         return W_k, S
 
     _, B = jax.lax.scan(back, W_N, (ks, U, states[1:], chiefs), reverse=True)
