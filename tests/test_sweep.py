@@ -4,8 +4,11 @@ forced 4-device CPU run against one device, and the bench command's JSON."""
 import glob
 import json
 import os
+import re
+import shlex
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -359,3 +362,46 @@ def test_multi_process_sweep_writes_exactly_the_rows_of_one_process(tmp_path, pr
     assert (out / "chunk-00001.parquet").exists()
     assert not (out / ".chunk-00001.parquet.tmp").exists()
     assert one.equals(read_sweep(str(out)))
+
+
+SWEEPS_PAGE = Path(__file__).resolve().parents[1] / "docs" / "sweeps.md"
+NOISE_ROWS = ("%rho_e", "truth terminal error [km]")
+"""Summary rows at rounding level (~1e-13), whose digits change with the machine and the XLA
+flags: the page's and the run's values must both be below 1e-11 (the page says so)."""
+
+
+def _printed_sweeps(page: Path) -> list[tuple[list[str], list[str]]]:
+    """Every `$ sff-jax sweep ...` in a ```text block of `page`: (its argv, the lines printed
+    after it)."""
+    found = []
+    for block in re.findall(r"^```text\n(.*?)^```", page.read_text(encoding="utf-8"),
+                            re.S | re.M):
+        if block.startswith("$ sff-jax sweep"):
+            text = block.replace("\\\n", " ")
+            command, _, output = text.partition("\n")
+            found.append((shlex.split(command)[3:], output.rstrip("\n").splitlines()))
+    return found
+
+
+def test_the_sweeps_page_prints_what_the_sweep_prints(tmp_path):
+    """The page's printed sweep is this code's output, line for line (rounding-level rows
+    apart, see `NOISE_ROWS`)."""
+    printed = _printed_sweeps(SWEEPS_PAGE)
+    assert len(printed) == 1
+    argv, page_lines = printed[0]
+    if "--plot" in argv:
+        pytest.importorskip("matplotlib")
+    done = subprocess.run([sys.executable, "-m", "sff_jax", "sweep", *argv, "--quiet"],
+                          cwd=tmp_path, capture_output=True, text=True, timeout=600)
+    assert done.returncode == 0, done.stderr[-3000:]
+    run_lines = done.stdout.rstrip("\n").splitlines()
+    assert len(run_lines) == len(page_lines), done.stdout
+    for page_line, run_line in zip(page_lines, run_lines, strict=True):
+        label = next((r for r in NOISE_ROWS if page_line.startswith(r)), None)
+        if label is None:
+            assert run_line == page_line
+            continue
+        assert run_line.startswith(label)
+        for text in (page_line, run_line):
+            values = [float(v) for v in text[len(label):].split()]
+            assert len(values) == 3 and max(map(abs, values)) < 1e-11, text

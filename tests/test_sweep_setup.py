@@ -158,3 +158,13 @@ def test_a_template_row_keeps_the_base_layout():
     template = check_table(BASE, table)
     assert BASE.limits is None and template.limits.norm == "box"
     assert dataclasses.replace(template, limits=None) == BASE
+
+
+def test_grid_rows_run_in_registry_order_the_last_key_fastest():
+    """docs/sweeps.md (row order) and `sweep --help`: the registry's order, not the order the
+    axes are given in, the last key fastest, `model.j2` of `--j2 both` faster still."""
+    table = sweep_table({"rho_f": "5:20:2", "e": "0:0.3:2"}, j2="both")
+    rows = list(zip(table["chief.e"], table["deputy.final.rho_km"], table[J2_COLUMN],
+                    strict=True))
+    assert rows == [(0.0, 5.0, False), (0.0, 5.0, True), (0.0, 20.0, False), (0.0, 20.0, True),
+                    (0.3, 5.0, False), (0.3, 5.0, True), (0.3, 20.0, False), (0.3, 20.0, True)]
