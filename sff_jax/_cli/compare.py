@@ -1,6 +1,7 @@
 """`sff-jax compare`: several methods on one scenario, side by side."""
 
 import argparse
+import dataclasses
 import math
 
 from sff_jax._cli.common import (
@@ -19,7 +20,7 @@ from sff_jax._runtime.resources import check_solve_fits
 def run(args) -> int:
 
     from sff_jax._common.status import Status
-    from sff_jax._solve.timed import METHODS, PEERS, default_model, solve_timed
+    from sff_jax._solve.timed import METHODS, PEERS, default_model, precompile, solve_timed
 
     scenario = scenario_from_args(args)
     methods = comma_list("--methods", args.methods, METHODS)
@@ -35,9 +36,18 @@ def run(args) -> int:
     from sff_jax._runtime.progress import SolvePhases
 
     rows = []
+    jitted = list(dict.fromkeys(m for m in methods if METHODS[m].jitted))
+    shared_compile_s = None
+    if len(jitted) > 1:  # compiled side by side, the truth re-simulation once for all
+        with SolvePhases(f"{', '.join(jitted)} on {scenario.name}",
+                         enabled=not args.quiet) as phases:
+            phases.phase("compiling")
+            shared_compile_s = precompile(scenario, jitted)
     for m in methods:
         with SolvePhases(f"{m} on {scenario.name}", enabled=not args.quiet) as phases:
             timed = solve_timed(scenario, m, on_phase=phases.phase)
+        if shared_compile_s is not None and m in jitted:  # its share: the compile together
+            timed = dataclasses.replace(timed, compile_s=shared_compile_s)
         sol = timed.solution
         fuel = _fuel_row(scenario, m, sol, args.quiet) if scenario.objective.cost == "fuel" else {}
         rows.append({**fuel,
