@@ -2,8 +2,12 @@
 built with array operations, and each equals the row-by-row reference (one `Scenario` per row)
 exactly. No compile: these run on the host alone."""
 
+import ast
 import dataclasses
 import itertools
+import subprocess
+import sys
+from pathlib import Path
 
 import jax
 import numpy as np
@@ -168,3 +172,25 @@ def test_grid_rows_run_in_registry_order_the_last_key_fastest():
                     strict=True))
     assert rows == [(0.0, 5.0, False), (0.0, 5.0, True), (0.0, 20.0, False), (0.0, 20.0, True),
                     (0.3, 5.0, False), (0.3, 5.0, True), (0.3, 20.0, False), (0.3, 20.0, True)]
+
+
+@pytest.mark.parametrize("module", ["sff_jax._runtime.resources", "sff_jax._batch.sweep",
+                                    "sff_jax._batch.memory"])
+def test_sweep_and_resources_import_alone_and_resources_stands_below(module):
+    """`sff_jax._batch.sweep` and `sff_jax._runtime.resources` imported each other (the memory
+    measurement lived in resources and compiled the sweep's solver): each imports alone in a
+    fresh process, and resources pulls in neither the sweeps nor JAX."""
+    code = (f"import sys, {module}\n"
+            "print(sorted(m for m in ('jax', 'sff_jax._batch.sweep') if m in sys.modules))")
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                          timeout=120)
+    assert done.returncode == 0, done.stderr
+    if module == "sff_jax._runtime.resources":
+        assert done.stdout.strip() == "[]"
+    tree = ast.parse(Path(sj.__file__).with_name("_runtime").joinpath("resources.py")
+                     .read_text(encoding="utf-8"))
+    upward = [node.module for fn in tree.body if not (isinstance(fn, ast.FunctionDef) and
+                                                      fn.name == "__getattr__")
+              for node in ast.walk(fn) if isinstance(node, ast.ImportFrom)
+              and (node.module or "").startswith("sff_jax._batch")]
+    assert upward == []  # only the transitional alias `__getattr__` names the sweeps

@@ -5,7 +5,8 @@ holds the whole control history, the trajectories on the model and the truth pla
 MPSP/G-MPSP the per-step sensitivities). The per-step byte counts below are upper bounds of what
 XLA reports for the compiled programs (`Compiled.memory_analysis()`: arguments, outputs and
 temporaries), measured over every model at N = 100 and 200 (one scenario, and batches of 8 and
-64) and checked against XLA's figure by `tests/test_bad_inputs.py`; a fixed allowance covers the
+64) and checked against XLA's figure (`sff_jax._batch.memory.compiled_bytes`, by
+`tests/test_bad_inputs.py`); a fixed allowance covers the
 program itself, JAX's runtime and the Python process. A
 sweep keeps its input table on the host and reads every row's results back for its summary.
 
@@ -107,24 +108,12 @@ def check_solve_fits(method: str, n_steps: int, batch: int | None = None,
                + ("" if batch is None else ", or a smaller batch"))
 
 
-def compiled_bytes(method: str, scenario, batch: int | None = None, **options) -> int:
-    """What XLA reports for the compiled program of `method` on `scenario` (one solve, or a
-    vmapped batch of `batch` copies): argument + output + temporary bytes. It compiles the
-    program; this is the measurement the `BYTES_PER_STEP` bounds are checked against
-    (`tests/test_bad_inputs.py`, `benchmarks/check_memory_estimates.py`)."""
-    import jax
+def __getattr__(name: str):
+    """`compiled_bytes` moved to `sff_jax._batch.memory` (it compiles a sweep's batched
+    solver, a layer above this module). Resolved here, on first use, only until
+    tests/test_bad_inputs.py and benchmarks/check_memory_estimates.py import it from there."""
+    if name == "compiled_bytes":
+        from sff_jax._batch.memory import compiled_bytes
 
-    from sff_jax._batch.sweep import batch_solver, stack_params
-    from sff_jax._solve.solvers import solve
-    from sff_jax._solve.timed import default_model, method_solver
-
-    if batch is None:
-        solver, model, guess = method_solver(method, **options)
-        model = model or default_model(method, scenario)
-        compiled = jax.jit(lambda p: solve(p, solver, model=model, guess=guess)).lower(
-            scenario.params()).compile()
-    else:
-        solver, _ = batch_solver(method, scenario, **options)
-        compiled = solver.lower(stack_params([scenario] * batch)).compile()
-    m = compiled.memory_analysis()
-    return int(m.argument_size_in_bytes + m.output_size_in_bytes + m.temp_size_in_bytes)
+        return compiled_bytes
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
