@@ -144,7 +144,9 @@ def check_sweep_size(n_rows: int, chunk: int, method: str, n_steps: int) -> None
 
 def sweep_table(axes: dict[str, str], *, j2: str | None = None, samples: int | None = None,
                 seed: int = 0) -> dict[str, np.ndarray]:
-    """The sweep's input columns (one row per scenario). Grids combine as a full product; with
+    """The sweep's input columns (one row per scenario). Grids combine as a full product, over
+    the axes in `AXES` order whatever the order of `axes`, the last of them fastest, and
+    `model.j2` (`j2="both"`) faster still; with
     `samples`, distribution axes are drawn together (S rows, axes in `AXES` order, from
     `seed`) and single values are held. `axes` maps scenario keys (or their short aliases) to
     specs; the columns are the keys. `j2`: "on", "off" or "both" (doubles the rows)."""
@@ -172,7 +174,8 @@ def sweep_table(axes: dict[str, str], *, j2: str | None = None, samples: int | N
                 * j2_factor, "the sweep table (the product of the grid axes)")
     if samples is not None:
         columns = [np.broadcast_to(values[n], (samples,)) for n in names]
-    else:  # the full product, last axis fastest (the order of itertools.product)
+    else:  # the full product over the axes in `AXES` order (not the order given), the last
+        # of them fastest (the order of itertools.product); model.j2 (--j2 both) faster still
         columns = [g.ravel() for g in np.meshgrid(*(values[n] for n in names), indexing="ij")]
     n_base = samples if samples is not None else math.prod(c.size for c in values.values())
     j2_values = {"on": [True], "off": [False], "both": [False, True]}.get(j2, [None])

@@ -13,11 +13,19 @@ Each command is a module of this package (`scenarios`, `simulate`, `solve`, `com
 every `COMMAND --help` and `sff-jax scenarios` answer without it.
 """
 
-import os
-import signal
 import sys
 
-from sff_jax._cli import bench, compare, grad, guide, scenarios, simulate, solve, sweep
+from sff_jax._cli import (
+    bench,
+    compare,
+    grad,
+    guide,
+    interrupt,
+    scenarios,
+    simulate,
+    solve,
+    sweep,
+)
 from sff_jax._cli.common import (  # noqa: F401  (re-exported: the exit statuses)
     EXIT_BAD_INPUT,
     EXIT_NOT_CONVERGED,
@@ -60,57 +68,15 @@ def build_parser(only: str | None = None) -> Parser:
     return parser
 
 
-EXIT_INTERRUPTED = 130
-"""Ctrl-C (SIGINT): the shell's status for it."""
-
-
-def _interrupted(process: bool) -> int:
-    """Report a Ctrl-C in one line. As the process's entry point (`process`), end the process
-    here with `EXIT_INTERRUPTED`, once stdout and stderr are flushed, without the interpreter's
-    teardown: a Ctrl-C during compilation leaves XLA's compile threads running, and tearing
-    the interpreter down under them ended the process with a segmentation fault (139). What
-    must survive an interrupt is on disk before this point: a sweep's chunks and metadata are
-    written to a hidden name and renamed, and the unwinding that brought us here has already
-    run the sweep's own clean-up (a fresh directory with no chunk is removed)."""
-    print("sff-jax: interrupted", file=sys.stderr)
-    if not process:
-        return EXIT_INTERRUPTED
-    for stream in (sys.stdout, sys.stderr):
-        try:
-            stream.flush()
-        except (OSError, ValueError):
-            pass
-    os._exit(EXIT_INTERRUPTED)
-
-
-class _Interrupts:
-    """SIGINT as the process's entry point: raise `KeyboardInterrupt` as Python does, and
-    remember it, so that an interrupt some library code swallowed still ends the command with
-    status 130 once it returns (seen once in a sweep interrupted while compiling)."""
-
-    received = False
-
-    @classmethod
-    def install(cls) -> None:
-        if signal.getsignal(signal.SIGINT) is signal.default_int_handler:
-            signal.signal(signal.SIGINT, cls._handler)
-
-    @classmethod
-    def _handler(cls, signum, frame):
-        cls.received = True
-        raise KeyboardInterrupt
-
-
 def main(argv: list[str] | None = None) -> int:
     """Run the CLI; returns the exit status (`EXIT_OK` 0: every solve converged;
     `EXIT_NOT_CONVERGED` 3: a solve did not; `EXIT_BAD_INPUT` 2: bad input). With `argv`
     None it is the process's entry point (the console script, `python -m sff_jax`), and a
-    Ctrl-C ends the process with status 130 (`_interrupted`); with `argv` given it returns
-    130."""
-    argv_given = argv is not None
+    Ctrl-C ends the process at once with status 130 (`sff_jax._cli.interrupt`); called with
+    `argv`, a `KeyboardInterrupt` returns 130."""
+    if argv is None:  # the process's entry point: Ctrl-C ends it at once, status 130
+        interrupt.install()
     argv = list(sys.argv[1:] if argv is None else argv)
-    if not argv_given:
-        _Interrupts.install()
     parser = build_parser(only=next((a for a in argv if not a.startswith("-")), ""))
     try:
         args = parser.parse_args(argv)
@@ -126,24 +92,16 @@ def main(argv: list[str] | None = None) -> int:
 
         # Overflow in a reported metric of a diverged run is already reported by its status.
         with np.errstate(over="ignore", invalid="ignore"):
-            code = args.func(args)
-        if _Interrupts.received:
-            raise KeyboardInterrupt
-        return code
-    except KeyboardInterrupt:  # Ctrl-C: one line, the shell's status for SIGINT
-        return _interrupted(process=not argv_given)
+            return args.func(args)
     except (UsageError, ScenarioError, ResourceError) as err:
-        if _Interrupts.received:  # an error the interrupt caused
-            return _interrupted(process=not argv_given)
         print(f"sff-jax: error: {err}", file=sys.stderr)
         return EXIT_BAD_INPUT
+    except KeyboardInterrupt:  # called in-process (`main(argv)`): one line, 130
+        print("sff-jax: interrupted", file=sys.stderr)
+        return interrupt.EXIT_INTERRUPTED
     except BrokenPipeError:  # e.g. `sff-jax scenarios | head`
         sys.stderr.close()
         return 0
-    except BaseException:
-        if _Interrupts.received:  # e.g. a library's error from the interrupted call
-            return _interrupted(process=not argv_given)
-        raise
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -17,6 +17,7 @@ from sff_jax._cli.common import (
     print_json,
     scenario_from_args,
 )
+from sff_jax._cli.interrupt import on_interrupt
 from sff_jax._cli.names import JITTED_METHODS
 
 
@@ -29,6 +30,47 @@ def _wait_for_every_process() -> bool:
 
     barrier("sff_jax sweep: every chunk written")
     return jax.process_index() == 0
+
+
+def _fresh_start_cleanup(out: str):
+    """What Ctrl-C removes of a sweep into `out` (`sff_jax._cli.interrupt.on_interrupt`): this
+    process's lock file; and if `out` held no sweep before this run and holds no chunk yet, the
+    metadata this run wrote and the directories it created (`--out a/b`: both, if new), as
+    `run_sweep` does when it fails before its first chunk."""
+    from sff_jax._batch.sweep_dir import (
+        chunk_files,
+        metadata_path,
+        missing_directories,
+        remove_directories,
+    )
+
+    created = missing_directories(out)
+    fresh = bool(created) or not os.path.exists(metadata_path(out))
+
+    def cleanup() -> None:
+        if not os.path.isdir(out):
+            return
+        for name in os.listdir(out):  # this process's lock: no "stale lock" on --resume
+            if name.startswith(".lock-") and _held_by_me(os.path.join(out, name)):
+                os.remove(os.path.join(out, name))
+        if not fresh or chunk_files(out):
+            return
+        for name in os.listdir(out):
+            if name == "_metadata.json" or name.startswith("._metadata.json"):
+                os.remove(os.path.join(out, name))
+        remove_directories(created)
+    return cleanup
+
+
+def _held_by_me(lock_file: str) -> bool:
+    """Whether the sweep lock file `lock_file` records this process as its holder."""
+    import json
+
+    try:
+        with open(lock_file, encoding="utf-8") as f:
+            return json.load(f).get("pid") == os.getpid()
+    except (OSError, ValueError, AttributeError):
+        return False
 
 
 def run(args) -> int:
@@ -72,10 +114,11 @@ def run(args) -> int:
         table = sweep_table(axes, j2=args.j2, samples=args.samples, seed=args.seed)
         meta = {"command_line": ["sff-jax", *(args.argv or [])], "seed": args.seed,
                 "axes": axes, "j2": args.j2, "samples": args.samples}
-        run_sweep(scenario, table, args.out, method=args.method, chunk=args.chunk,
-                  resume=args.resume, metadata=meta, progress=not args.quiet,
-                  model=args.model, scheme=args.scheme, guess=args.guess,
-                  max_iter=args.max_iter, design=args.design, posing=args.posing)
+        with on_interrupt(_fresh_start_cleanup(args.out)):
+            run_sweep(scenario, table, args.out, method=args.method, chunk=args.chunk,
+                      resume=args.resume, metadata=meta, progress=not args.quiet,
+                      model=args.model, scheme=args.scheme, guess=args.guess,
+                      max_iter=args.max_iter, design=args.design, posing=args.posing)
         first = _wait_for_every_process()  # the summary is of the merged directory
         df = read_sweep(args.out)
     except SweepError as err:
