@@ -86,12 +86,14 @@ def test_sweep_help_lists_every_axis_key(monkeypatch, capsys):
 
 def _bounded_file(tmp_path, u_max=0.003) -> str:
     """thesis-mpsp-ecc at t_f = 100 s (N = 100) with a box limit at ~80 % of its unbounded
-    peak (3.7e-3 km/s²): the limit is active, so the effort depends on u_max."""
+    peak (3.7e-3 km/s²): the limit is active, so the effort depends on u_max. `u_max` None:
+    no limit."""
     from sff_jax._scenario.presets import get_scenario
     from sff_jax._scenario.scenario import Limits
     from sff_jax._scenario.toml_file import scenario_to_toml
 
-    scenario = get_scenario("thesis-mpsp-ecc").replace(tf_s=100.0, limits=Limits(u_max, "box"))
+    scenario = get_scenario("thesis-mpsp-ecc").replace(
+        tf_s=100.0, limits=None if u_max is None else Limits(u_max, "box"))
     path = tmp_path / "bounded.toml"
     path.write_text(scenario_to_toml(scenario), encoding="utf-8")
     return str(path)
@@ -151,10 +153,11 @@ def test_method_lists_and_bench_limit_fraction_refused(capsys, argv, fragment):
     _refused(capsys, argv, fragment)
 
 
-def _interrupt_once_compiling(argv, started: str, tmp_path) -> tuple[int, str]:
+def _interrupt_once_compiling(argv, started, tmp_path, wait_s=2.0) -> tuple[int, str]:
     """Run `python -m sff_jax ARGV` with no compilation cache in a process group of its own
-    (as a shell's job control starts it), send SIGINT two seconds after `started` appears on
-    its stderr (the compile is then under way), and return its status and stderr."""
+    (as a shell's job control starts it), send SIGINT `wait_s` after `started` (a text on its
+    stderr, or a file) appears (with the default, the compile is then under way), and return
+    its status and stderr."""
     env = {**os.environ, "SFF_JAX_CACHE_DIR": "off"}
     log = tmp_path / "stderr.txt"
     with open(log, "w", encoding="utf-8") as err:
@@ -162,11 +165,12 @@ def _interrupt_once_compiling(argv, started: str, tmp_path) -> tuple[int, str]:
                                 stdout=subprocess.DEVNULL, stderr=err, start_new_session=True)
         try:
             deadline = time.monotonic() + 120
-            while started not in log.read_text(encoding="utf-8"):
+            while not (started.exists() if isinstance(started, Path)
+                       else started in log.read_text(encoding="utf-8")):
                 assert proc.poll() is None, log.read_text(encoding="utf-8")
                 assert time.monotonic() < deadline, "the command never started compiling"
                 time.sleep(0.1)
-            time.sleep(2.0)
+            time.sleep(wait_s)
             os.killpg(proc.pid, signal.SIGINT)
             code = proc.wait(timeout=300)
         finally:
@@ -194,3 +198,25 @@ def test_ctrl_c_while_a_sweep_compiles_exits_130_and_cleans_up(tmp_path):
     assert code == 130, err
     assert err.strip().splitlines()[-1] == "sff-jax: interrupted"
     assert not (tmp_path / "new").exists()  # no chunk written: every directory it made goes
+
+
+def test_ctrl_c_during_a_sweep_keeps_its_chunks_and_it_resumes(tmp_path, capsys):
+    """Interrupted after its first chunks, a sweep exits 130, keeps them, leaves no lock (no
+    "stale lock" on resume), and `--resume` completes it (a chunk being written when the
+    signal came is left under its hidden partial name, which the resume removes)."""
+    out = tmp_path / "s"
+    argv = ["sweep", "--method", "mpsp", "--model", "kepler", "--scenario-file",
+            _bounded_file(tmp_path, u_max=None), "--e", "0:0.3:160", "--chunk", "8",
+            "--out", str(out)]
+    code, err = _interrupt_once_compiling(argv, out / "chunk-00001.parquet", tmp_path,
+                                          wait_s=0.0)
+    assert code == 130, err
+    assert err.strip().splitlines()[-1] == "sff-jax: interrupted"
+    kept = sorted(p.name for p in out.iterdir())
+    assert "_metadata.json" in kept and "chunk-00001.parquet" in kept
+    assert not [n for n in kept if n.startswith(".lock")]  # (a partial chunk may be left)
+    assert len(kept) < 21  # stopped before the end
+    assert main([*argv, "--resume", "--quiet"]) == 0
+    assert "warning" not in capsys.readouterr().err
+    assert len(list(out.glob("chunk-*.parquet"))) == 20
+    assert not [p for p in out.iterdir() if p.name.startswith(".")]
