@@ -38,24 +38,26 @@ def test_solver_programs_have_no_host_callback(method):
 
 
 def test_solver_programs_are_stored_and_found(tmp_path):
-    # jax.jit compiles through the persistent cache once it is enabled: the solve is written,
-    # and an identical solve in a fresh process would read it (key: program + versions + flags).
+    # The CLI's solve is kept whole in the cache directory's program store (its programs are
+    # compiled with JAX's own cache bypassed), and an identical solve in a fresh process loads
+    # it: nothing new is written and the solution is the same.
     env = {k: v for k, v in os.environ.items() if k != "JAX_COMPILATION_CACHE_DIR"}
     env["SFF_JAX_CACHE_DIR"] = str(tmp_path / "xla")
-    # JAX writes only programs that took >= 1 s to compile (its default threshold), and
-    # verify_solution's compile is about that long: store everything, so what the first process
-    # writes does not depend on how fast this machine compiled it.
-    env["JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS"] = "0"
     command = [sys.executable, "-m", "sff_jax", "solve", "--method", "mpsp", "--scheme",
                "euler", "--max-iter", "3", "--scenario", "thesis-mpsp-ecc", "--json"]
     first = subprocess.run(command, env=env, capture_output=True, text=True, timeout=600)
     # exit status 0 if it converged in 3 iterations, 3 (EXIT_NOT_CONVERGED) if not
     assert first.returncode == (0 if json.loads(first.stdout)["converged"] else 3), first.stderr
-    stored = sorted(p.name for p in (tmp_path / "xla").iterdir())
-    assert any(name.startswith("jit_solve_mpsp-") for name in stored), stored
+
+    def stored():
+        return sorted(p.name for p in (tmp_path / "xla" / "programs").iterdir())
+
+    written = stored()
+    assert any(name.startswith("solve_mpsp-") for name in written), written
+    assert any(name.startswith("verify-") for name in written), written
     second = subprocess.run(command, env=env, capture_output=True, text=True, timeout=600)
     assert second.returncode == first.returncode, second.stderr
-    assert sorted(p.name for p in (tmp_path / "xla").iterdir()) == stored  # nothing new
+    assert stored() == written  # nothing new
     a, b = json.loads(first.stdout), json.loads(second.stdout)
     assert a["effort"] == b["effort"] and a["terminal_error"] == b["terminal_error"]
 
@@ -119,6 +121,7 @@ print(json.dumps({"rows": rows, "traced": traced, "compiled": compiled}))
 def test_eager_solve_programs_are_stored_whole(tmp_path):
     env = {k: v for k, v in os.environ.items() if k != "JAX_COMPILATION_CACHE_DIR"}
     env["SFF_JAX_CACHE_DIR"] = str(tmp_path / "xla")
+    env["JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS"] = "0"
 
     def run():
         out = subprocess.run([sys.executable, "-c", _STORE_PROBE], env=env,
@@ -134,12 +137,19 @@ def test_eager_solve_programs_are_stored_whole(tmp_path):
     second = run()
     assert second["rows"] == first["rows"]
     assert not {"solve_mpsp", "solve_gmpsp", "verify"} & set(second["traced"]), second["traced"]
-    # a damaged file is compiled afresh and replaced
+    # A damaged file is dropped and the program compiled afresh and stored again, not taken
+    # from JAX's own cache (bypassed for stored programs, and holding none of them: its
+    # threshold is 0 here, so it would have): XLA:CPU cannot serialise a deserialised
+    # executable, whose copy would fail with "Function ... not found". Later processes
+    # load the new file and solve the same.
+    assert not any(p.name.startswith(("jit_solve_", "jit_verify"))
+                   for p in (tmp_path / "xla").iterdir())
     victim = next((tmp_path / "xla" / "programs").glob("solve_mpsp-*"))
     victim.write_bytes(b"not a program")
     third = run()
     assert third["rows"] == first["rows"] and "solve_mpsp" in third["compiled"]
-    assert victim.stat().st_size > 1000
+    fourth = run()
+    assert fourth["rows"] == first["rows"] and "solve_mpsp" not in fourth["traced"]
 
 
 def test_a_user_model_is_not_stored(tmp_path):
@@ -152,3 +162,15 @@ def test_a_user_model_is_not_stored(tmp_path):
     assert _storable_types((sj.MPSP(), sj.get_model("truth"), "lqr"))
     assert not _storable_types((sj.MPSP(), Mine(), "lqr"))
     assert not _storable_types((sj.MPSP(), lambda x: x))
+
+
+def test_a_program_with_a_custom_call_is_not_stored():
+    # LAPACK's targets are registered when a process lowers a program that uses them: a process
+    # that only loaded such a program would call an unregistered target (a crash).
+    import jax.numpy as jnp
+
+    from sff_jax._runtime.program_store import _has_custom_calls
+
+    a, b = jnp.eye(3), jnp.ones(3)
+    assert _has_custom_calls(jax.jit(jnp.linalg.solve).lower(a, b))
+    assert not _has_custom_calls(jax.jit(lambda a, b: a @ b).lower(a, b))

@@ -10,13 +10,18 @@ jaxlib versions, the package's own source, `XLA_FLAGS`, the device and the CPU) 
 the compiled executable (`jax.experimental.serialize_executable`) with the static part of its
 output. A second process with the same key loads it and runs: no trace, no lowering, no XLA.
 
-What is stored is only what the key can vouch for: arguments whose Python objects are the
-package's own (a built-in model, a solver object, `ScenarioParams`) or plain values. A user's
-own `Model` subclass (its code is not in the key), an argument whose description holds a memory
-address, or a call under `jit`/`vmap`/`grad` (tracers) runs as `equinox.filter_jit` would, with
+What is stored is only what the key can vouch for, and what a fresh process can run: no
+program with a custom call (LAPACK's, whose target a process registers only when it lowers
+one: the finite-time SDRE's), and arguments whose Python objects are the package's own (a
+built-in model, a solver object, `ScenarioParams`) or plain values. A user's own `Model`
+subclass (its code is not in the key), an argument whose description holds a memory address,
+or a call under `jit`/`vmap`/`grad` (tracers) runs as `equinox.filter_jit` would, with
 JAX's own cache. The store lives in the compilation cache's directory (`programs/` inside it),
 is on and off with it (`SFF_JAX_CACHE_DIR=off`), and is safe to delete; a file that cannot be
-read is ignored and replaced.
+read, or whose program does not run, is dropped and compiled afresh. The store is these
+programs' only cache: they compile with JAX's own cache bypassed, because XLA:CPU cannot
+serialise an executable that was itself deserialised (its copy would fail to run with
+"Function … not found"), and one served from JAX's cache could never be stored.
 """
 
 import contextlib
@@ -154,12 +159,67 @@ class Pending:
 
     def compile(self) -> Program:
         options = self.stored.compiler_options
-        executable = self.lowered.compile(compiler_options=options) if options \
-            else self.lowered.compile()
+        _JAX_CACHE_HITS.seen = False
+        with _jax_cache_bypassed() if self.path is not None else contextlib.nullcontext():
+            executable = self.lowered.compile(compiler_options=options) if options \
+                else self.lowered.compile()
         program = Program(executable, self.output_static["value"])
-        if self.path is not None:
+        # Only a program XLA compiled here is stored (JAX's cache is bypassed, and this guards
+        # it): XLA:CPU cannot serialise a deserialised executable again.
+        if self.path is not None and not _JAX_CACHE_HITS.seen:
             _write(self.path, executable, program.output_static)
         return program
+
+
+_BYPASS_LOCK = threading.Lock()
+_BYPASS_DEPTH = 0
+
+
+@contextlib.contextmanager
+def _jax_cache_bypassed():
+    """JAX's persistent cache off while the block compiles stored programs (the store is their
+    cache), and back on after it; nested and concurrent blocks share one switch."""
+    global _BYPASS_DEPTH
+    from jax.experimental.compilation_cache.compilation_cache import reset_cache
+
+    with _BYPASS_LOCK:
+        if _BYPASS_DEPTH == 0:
+            _jax_cache_bypassed.was_on = jax.config.jax_enable_compilation_cache
+            if _jax_cache_bypassed.was_on:
+                jax.config.update("jax_enable_compilation_cache", False)
+                reset_cache()
+        _BYPASS_DEPTH += 1
+    try:
+        yield
+    finally:
+        with _BYPASS_LOCK:
+            _BYPASS_DEPTH -= 1
+            if _BYPASS_DEPTH == 0 and _jax_cache_bypassed.was_on:
+                jax.config.update("jax_enable_compilation_cache", True)
+                reset_cache()
+
+
+_JAX_CACHE_HITS = threading.local()
+"""Per thread: whether JAX's persistent cache served a compile since the flag was cleared."""
+
+
+def _listen_for_cache_hits(event: str, **_) -> None:
+    if event == "/jax/compilation_cache/cache_hits":
+        _JAX_CACHE_HITS.seen = True
+
+
+jax.monitoring.register_event_listener(_listen_for_cache_hits)
+
+
+def _has_custom_calls(lowered) -> bool:
+    """Whether the lowered program calls a custom call target (LAPACK's, from `jnp.linalg`):
+    those are registered when JAX lowers a program that uses them, so a process that only
+    loads the program would call a target it never registered (a crash). Such programs are
+    not stored (JAX's own cache keeps them: that process lowers them first)."""
+    try:
+        return "custom_call" in lowered.as_text()
+    except Exception:
+        return True
 
 
 def _write(path: Path, executable, output_static) -> None:
@@ -212,7 +272,26 @@ class StoredJit:
     def __call__(self, *args):
         if _traced(args):
             return self._jitted(*args)
-        return self.program(*args).run(args)
+        program = self.program(*args)
+        try:
+            return program.run(args)
+        except jax.errors.JaxRuntimeError as error:
+            if " not found" not in str(error):
+                raise
+            # A stored program that does not run (see `Pending.compile`): forget it and
+            # compile afresh.
+            self.forget(*args)
+            return self.program(*args).run(args)
+
+    def forget(self, *args) -> None:
+        """Drop the program for `args` from this process and from the store."""
+        key, _ = self._key(args)
+        with self._lock:
+            self._memory.pop(key, None)
+        directory = store_directory()
+        if directory is not None:
+            with contextlib.suppress(OSError):
+                (directory / key).unlink()
 
     def _key(self, args) -> tuple[str, bool]:
         dynamic, static = _split(args)
@@ -265,6 +344,8 @@ class StoredJit:
         lowered = jax.jit(flat).lower(*jax.tree.leaves(dynamic))
         directory = store_directory()
         path = directory / key if storable and directory is not None else None
+        if path is not None and _has_custom_calls(lowered):
+            path = None
         pending = Pending(self, key, lowered, output_static, path)
         with self._lock:
             self._pending[key] = pending

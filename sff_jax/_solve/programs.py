@@ -49,11 +49,7 @@ class PreparedSolve:
         self.parts: list[Program | Pending] = [self.program.prepare(*self.args)]
         self.plant = default_plant(model) if apart else None
         if apart:
-            n = params.n_steps
-            self.parts.append(VERIFY.prepare(
-                jax.ShapeDtypeStruct((n, 3), jnp.float64), jax.ShapeDtypeStruct((6,),
-                                                                                jnp.float64),
-                jax.ShapeDtypeStruct((), jnp.int32), params, self.plant))
+            self.parts.append(VERIFY.prepare(*self._verify_args()))
 
     @property
     def compiled(self) -> bool:
@@ -66,10 +62,33 @@ class PreparedSolve:
 
     def run(self) -> Solution:
         self.compile()
+        try:
+            return self._run()
+        except jax.errors.JaxRuntimeError as error:
+            if " not found" not in str(error):
+                raise
+            # a stored program that does not run (`program_store.Pending.compile`): drop the
+            # stored programs and compile afresh, once
+            self.program.forget(*self.args)
+            if self.plant is not None:
+                VERIFY.forget(*self._verify_args())
+            self.parts = [self.program.prepare(*self.args)] + (
+                [VERIFY.prepare(*self._verify_args())] if self.plant is not None else [])
+            self.compile()
+            return self._run()
+
+    def _verify_args(self, solution=None):
+        if solution is None:
+            f64 = jnp.float64
+            n = self.params.n_steps
+            return (jax.ShapeDtypeStruct((n, 3), f64), jax.ShapeDtypeStruct((6,), f64),
+                    jax.ShapeDtypeStruct((), jnp.int32), self.params, self.plant)
+        return (solution.controls, solution.target, solution.status, self.params, self.plant)
+
+    def _run(self) -> Solution:
         solution = self.parts[0].run(self.args)
         if self.plant is not None:
-            fields = self.parts[1].run((solution.controls, solution.target, solution.status,
-                                        self.params, self.plant))
+            fields = self.parts[1].run(self._verify_args(solution))
             solution = with_truth_fields(solution, fields)
         return solution
 
