@@ -60,7 +60,14 @@ _default_cache()
 _WHERE, __all__ = _read_stub()
 
 
+_SUBMODULES = ("experiments", "figures")
+"""The public submodules, imported on first use like the names (`sj.experiments.…` needs no
+`import sff_jax.experiments`)."""
+
+
 def __getattr__(name: str):
+    if name in _SUBMODULES:
+        return _import_module(f"sff_jax.{name}")  # the import binds it as an attribute
     if name not in _WHERE:
         raise AttributeError(f"module 'sff_jax' has no attribute {name!r}")
     module, attribute = _WHERE[name]
@@ -70,4 +77,4 @@ def __getattr__(name: str):
 
 
 def __dir__() -> list[str]:
-    return sorted(set(globals()) | set(_WHERE))
+    return sorted(set(globals()) | set(_WHERE) | set(_SUBMODULES))

@@ -13,6 +13,7 @@ from sff_jax._autodiff.report import solve_gradient as solve_gradient
 from sff_jax._batch.sweep import read_sweep as read_sweep
 from sff_jax._batch.sweep import run_sweep as run_sweep
 from sff_jax._batch.sweep import sweep_table as sweep_table
+from sff_jax._batch.sweep_dir import SweepError as SweepError
 from sff_jax._common.constants import J2_EARTH as J2_EARTH
 from sff_jax._common.constants import MU_EARTH_KM3_S2 as MU_EARTH_KM3_S2
 from sff_jax._common.constants import MU_THESIS_KM3_S2 as MU_THESIS_KM3_S2
@@ -130,5 +131,6 @@ __all__ = [
     # gradients
     "check_gradient", "GradientCheck", "solve_gradient",
     # sweeps and runtime
-    "run_sweep", "read_sweep", "sweep_table", "enable_compilation_cache", "environment",
+    "run_sweep", "read_sweep", "sweep_table", "SweepError", "enable_compilation_cache",
+    "environment",
 ]
