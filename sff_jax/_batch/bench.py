@@ -37,7 +37,7 @@ from sff_jax._solve.timed import METHODS, PEERS
 
 BENCH_METHODS = ("mpsp", "mpsp-euler", "gmpsp", "ipopt", "fatrop", "lqr", "sdre", "fsdre")
 """`mpsp` is MPSP with the RK4 map; `mpsp-euler` the thesis' Euler map."""
-NEVER_STOP = dict(pos_tol_km=-1.0, vel_tol_km_s=-1.0, rho_tol_pct=-1.0, du_tol=-1.0)
+NEVER_STOP = dict(stop_early=False)
 PEER_MAX_BATCH = 64
 
 
