@@ -52,6 +52,9 @@ def test_import_alone_starts_no_jax_and_float64_holds_either_order():
     assert _python("import jax.numpy as jnp, sff_jax; print(jnp.ones(1).dtype)") == "float64"
     assert _python("import sff_jax.experiments, jax.numpy as jnp; print(jnp.ones(1).dtype)") \
         == "float64"
+    # the public submodules need no import of their own
+    assert _python("import sff_jax as sj; print(sj.experiments.__name__)") == \
+        "sff_jax.experiments"
 
 
 @pytest.mark.parametrize("argv", [[], ["--help"], ["--version"], ["scenarios"],
