@@ -8,15 +8,31 @@ the stages unrolled and the coefficients as compile-time constants: the same ari
 fused into straight-line code. Adaptive integration stays with diffrax.
 """
 
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 
-import diffrax
 import jax
 import jax.numpy as jnp
 import numpy as np
 
-TABLEAUX = {"dopri8": diffrax.Dopri8.tableau, "dopri5": diffrax.Dopri5.tableau,
-            "tsit5": diffrax.Tsit5.tableau, "bosh3": diffrax.Bosh3.tableau}
+
+class _Tableaux(Mapping):
+    """diffrax's tableaux by name, diffrax imported on first use (not with the package)."""
+
+    _SOLVERS = {"dopri8": "Dopri8", "dopri5": "Dopri5", "tsit5": "Tsit5", "bosh3": "Bosh3"}
+
+    def __getitem__(self, name: str):
+        import diffrax
+
+        return getattr(diffrax, self._SOLVERS[name]).tableau
+
+    def __iter__(self):
+        return iter(self._SOLVERS)
+
+    def __len__(self) -> int:
+        return len(self._SOLVERS)
+
+
+TABLEAUX = _Tableaux()
 """Explicit tableaux by name: Dopri8 (order 8), Dopri5 and Tsit5 (order 5), Bosh3 (order 3)."""
 
 

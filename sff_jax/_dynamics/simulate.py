@@ -5,12 +5,17 @@ returns Hill states (whatever the model's own state is). They are compiled once 
 shapes, tolerances, law): numbers (Δt, states, controls, parameters) are always traced, so new
 values never recompile. All may be `jax.vmap`-ped over parameters and initial states.
 Time t is measured from the scenario start (chief at ν = ν₀).
+
+diffrax is imported when a simulation is first built, not with the package: a process that
+loads its solver programs whole (`sff_jax._runtime.program_store`) never needs it.
 """
+
+from __future__ import annotations
 
 import math
 from collections.abc import Callable
+from typing import TYPE_CHECKING
 
-import diffrax
 import equinox as eqx
 import jax
 import jax.numpy as jnp
@@ -18,6 +23,9 @@ import jax.numpy as jnp
 from sff_jax._common.custom_types import Array, Control, Float, HillState, ScalarLike
 from sff_jax._dynamics.model import Model, get_model
 from sff_jax._scenario.params import DynamicsParams
+
+if TYPE_CHECKING:
+    import diffrax
 
 DEFAULT_RTOL = 1e-13
 DEFAULT_ATOL = 1e-13
@@ -35,10 +43,10 @@ class Integrator(eqx.Module):
     """Step budget of one solve (per control interval for ZOH simulations)."""
     throw: bool = eqx.field(static=True, default=True)
     """Raise on failure; with False the status is returned (needed under `vmap`)."""
-    adjoint: diffrax.AbstractAdjoint = eqx.field(static=True,
-                                                 default=diffrax.RecursiveCheckpointAdjoint())
-    """How derivatives pass through the solves: the default supports reverse mode;
-    `diffrax.ForwardMode()` supports forward mode (`jax.jvp`, `jax.jacfwd`)."""
+    adjoint: diffrax.AbstractAdjoint | None = eqx.field(static=True, default=None)
+    """How derivatives pass through the solves: None, `diffrax.RecursiveCheckpointAdjoint()`,
+    supports reverse mode; `diffrax.ForwardMode()` supports forward mode (`jax.jvp`,
+    `jax.jacfwd`)."""
     fixed_steps: int = eqx.field(static=True, default=0)
     """0: adaptive. k > 0: exactly k equal Dopri8 steps per solve (no error control; for
     short intervals where one eighth-order step is already at rounding level)."""
@@ -54,6 +62,8 @@ class Integrator(eqx.Module):
         check on the sign of the first step is decided at trace time, so the compiled program holds
         no host callback and JAX's persistent compilation cache can store it.
         """
+        import diffrax
+
         h = t1 - t0
 
         def scaled(s, x, a):
@@ -64,6 +74,8 @@ class Integrator(eqx.Module):
                 sol.result == diffrax.RESULTS.successful)
 
     def solve(self, field, x0, args, t0, t1, saveat, dt0=None) -> diffrax.Solution:
+        import diffrax
+
         if self.fixed_steps:
             controller = diffrax.ConstantStepSize()
             dt0, max_steps = (t1 - t0) / self.fixed_steps, self.fixed_steps
@@ -73,7 +85,8 @@ class Integrator(eqx.Module):
         return diffrax.diffeqsolve(
             diffrax.ODETerm(field), diffrax.Dopri8(), t0, t1, dt0=dt0, y0=x0, args=args,
             saveat=saveat, stepsize_controller=controller, max_steps=max_steps,
-            throw=self.throw, adjoint=self.adjoint)
+            throw=self.throw,
+            adjoint=diffrax.RecursiveCheckpointAdjoint() if self.adjoint is None else self.adjoint)
 
 
 class Trajectory(eqx.Module):
@@ -182,6 +195,8 @@ def _simulate_feedback(model, params, X0, law, dt, n_steps, sampled, integrator)
     def field(t, x, args):
         return model.vector_field(t, x, law(t, model.to_hill(x, params)), params)
 
+    import diffrax
+
     ts = dt * jnp.arange(n_steps + 1, dtype=jnp.float64)
     sol = integrator.solve(field, x0, None, ts[0], ts[-1], diffrax.SaveAt(ts=ts), dt0=dt)
     states = jax.vmap(model.to_hill, in_axes=(0, None))(sol.ys, params)
@@ -230,6 +245,8 @@ def propagate(model: Model, params: DynamicsParams, X0: HillState, ts: Float[Arr
 
 @eqx.filter_jit
 def _propagate(model, params, X0, ts, integrator):
+    import diffrax
+
     x0 = model.initial_state(X0, params)
     sol = integrator.solve(_controlled_field(model), x0, (params, jnp.zeros(3)), jnp.zeros(()),
                            ts[-1], diffrax.SaveAt(ts=ts))
@@ -263,7 +280,6 @@ def drift_step_budget(span_s: float, a_km: float, e: float, mu_km3_s2: float) ->
 
 
 def _integrator(rtol, atol, max_steps, throw, adjoint, fixed_steps=0) -> Integrator:
-    adjoint = diffrax.RecursiveCheckpointAdjoint() if adjoint is None else adjoint
     return Integrator(rtol=float(rtol), atol=float(atol), max_steps=int(max_steps),
                       throw=bool(throw), adjoint=adjoint, fixed_steps=int(fixed_steps))
 
