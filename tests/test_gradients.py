@@ -3,12 +3,17 @@ differences of the solver itself (an independent evaluation: no derivative code 
 
 import dataclasses
 import json
+import os
+import re
+import subprocess
+import sys
+from pathlib import Path
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from conftest import shipped_jit
+from conftest import shipped_jit, shipped_xla_flags
 from jax.test_util import check_grads
 
 import sff_jax as sj
@@ -197,3 +202,43 @@ def test_grad_cli_rejects_bad_keys_before_compute(capsys):
     assert "chief.q" in capsys.readouterr().err
     assert main(["grad", "--method", "mpsp", "--of", "effort", "--wrt", "chief.e",
                  "--mode", "unrolled"]) == 2
+
+
+def test_solve_gradients_check_steps_scale_with_each_key():
+    """`solve_gradient(check=True)` took a step of 1e-4 in every key: 3 % of u_max = 3e-3
+    km/s², so the check called the right gradient 3 % wrong. Each step is now 1e-4 of the
+    key's own size, as `sff-jax grad --check` takes it."""
+    scenario = sj.get_scenario("thesis-mpsp-ecc").replace(tf_s=100.0,
+                                                          limits=sj.Limits(3e-3, "box"))
+    record = sj.solve_gradient(scenario, "mpsp", "effort", ("limits.u_max_km_s2", "chief.e"),
+                               model="hcw", check=True, timing=False)
+    assert record["converged"]
+    assert record["finite_difference_steps"]["limits.u_max_km_s2"] == pytest.approx(3e-7)
+    assert record["finite_difference_steps"]["chief.e"] == pytest.approx(
+        1e-4 * scenario.chief.e)
+    assert record["relative_error"]["limits.u_max_km_s2"] < 1e-6
+
+
+GRADIENTS_PAGE = Path(__file__).resolve().parents[1] / "docs" / "gradients.md"
+
+
+def test_the_gradients_page_prints_what_grad_prints():
+    """The page's `sff-jax grad --check` output is this code's, line for line, as a user runs
+    it: in a process with the shipped XLA flags (the suite's level 0 rounds differently, and a
+    finite difference of a converged solve shows it in its eighth digit); the timing line
+    (machine-dependent) only by its form."""
+    text = GRADIENTS_PAGE.read_text(encoding="utf-8")
+    block = re.search(r"```text\n\$ sff-jax grad (.*?)\n```", text, re.S).group(1)
+    command, *page_lines = block.replace("\\\n", " ").splitlines()
+    env = dict(os.environ, XLA_FLAGS=shipped_xla_flags(), SFF_JAX_TEST_SHIPPED_XLA="1")
+    done = subprocess.run([sys.executable, "-m", "sff_jax", "grad", *command.split(),
+                           "--quiet"], capture_output=True, text=True, env=env, timeout=600)
+    assert done.returncode == 0, done.stderr[-3000:]
+    run_lines = done.stdout.rstrip("\n").splitlines()
+    assert len(run_lines) == len(page_lines)
+    for page_line, run_line in zip(page_lines, run_lines, strict=True):
+        if page_line.startswith("time: "):
+            assert re.fullmatch(r"time: solve [\d.]+ ms, value\+gradient [\d.]+ ms "
+                                r"\([\d.]+x\), compile [\d.]+ s", run_line), run_line
+        else:
+            assert run_line == page_line

@@ -79,15 +79,31 @@ def _median_time(fn, x, repeats: int = 3) -> float:
     return float(np.median(times))
 
 
+CHECK_REL_STEP = 1e-4
+"""A gradient check's central-difference step relative to each key's value."""
+
+STEP_FLOORS = {"model.j2": 1e-3}
+"""The size a key's step is taken relative to where its value is 0 (key units), else 1: J2's
+coefficient is ~1e-3 (`model.j2` is 0 with J2 off)."""
+
+
+def check_scales(values: dict[str, float]) -> dict[str, float]:
+    """Each key's size for its central-difference step (`check_gradient`'s `scale`): |value|,
+    or its `STEP_FLOORS` entry (else 1) where the value is 0. So the step is `CHECK_REL_STEP`
+    of the key's own size: a fixed step would be 29 % of a u_max of 3.4e-4 km/s²."""
+    return {k: abs(v) if v != 0 else STEP_FLOORS.get(k, 1.0) for k, v in values.items()}
+
+
 def solve_gradient(scenario: Scenario, method: str = "mpsp", of: str = "effort",
                    wrt: tuple[str, ...] = ("chief.e",), *, model: str = "kepler",
                    scheme: str = "rk4", mode: str = "implicit", iterations: int | None = None,
                    max_iter: int | None = None, guess: str = "lqr", check: bool = False,
                    timing: bool = True) -> dict:
     """The gradient of `of` with respect to the keys `wrt`, as the `sff-jax grad --json` record:
-    `value`, `status`, `gradient {key: value}`; with `check`, `finite_difference` and
-    `relative_error` (see `check_gradient`); with `timing`, `solve_s` and `gradient_s` (median
-    of 3 compiled calls, compile apart in `compile_s`) and their ratio."""
+    `value`, `status`, `gradient {key: value}`; with `check`, `finite_difference`,
+    `relative_error` and `finite_difference_steps` (`check_gradient`, each step
+    `CHECK_REL_STEP` of the key's own size, `check_scales`); with `timing`, `solve_s` and
+    `gradient_s` (median of 3 compiled calls, compile apart in `compile_s`) and their ratio."""
     of = OUTPUT_ALIASES.get(of, of)
     keys = tuple(wrt)
     f = output_function(scenario, method, of, keys, model=model, scheme=scheme, mode=mode,
@@ -112,7 +128,9 @@ def solve_gradient(scenario: Scenario, method: str = "mpsp", of: str = "effort",
         record["gradient_s"] = _median_time(value_and_grad, x)
         record["gradient_over_solve"] = record["gradient_s"] / record["solve_s"]
     if check:
-        result = check_gradient(lambda x: f(x)[0], x, grad)
+        scale = check_scales({k: base_value(scenario, k) for k in keys})
+        result = check_gradient(lambda x: f(x)[0], x, grad, rel_step=CHECK_REL_STEP,
+                                scale=jnp.array([scale[k] for k in keys]))
         record["finite_difference"] = _by_key(keys, result.finite_difference)
         record["relative_error"] = _by_key(keys, result.relative_error)
         record["finite_difference_steps"] = _by_key(keys, result.steps)

@@ -33,19 +33,12 @@ EXIT_CHECK_FAILED = 1
 """`grad --check`: a key's gradient and finite difference differ by more than
 `CHECK_TOLERANCE` (relative); the table is still printed in full."""
 
-REL_STEP = 1e-4
-"""The central difference's step relative to the key's value (`check_steps`)."""
-
-STEP_FLOORS = {"model.j2": 1e-3}
-"""The size a key's step is taken relative to where its value is 0 (key units), else 1: J2's
-coefficient is ~1e-3 (`model.j2` is 0 with J2 off)."""
-
-
 def check_steps(values: dict[str, float]) -> dict[str, float]:
-    """Each key's central-difference step: `REL_STEP` × |value|, or × its floor where the value
-    is 0. A fixed step would be 29 % of a u_max of 3.4e-4 km/s² (and the "check" 92 % off)."""
-    return {k: REL_STEP * (abs(v) if v != 0 else STEP_FLOORS.get(k, 1.0))
-            for k, v in values.items()}
+    """Each key's central-difference step: `CHECK_REL_STEP` of the key's own size
+    (`sff_jax._autodiff.report.check_scales`)."""
+    from sff_jax._autodiff.report import CHECK_REL_STEP, check_scales
+
+    return {k: CHECK_REL_STEP * v for k, v in check_scales(values).items()}
 
 
 def _check(scenario, args, keys, model, record) -> None:
@@ -54,7 +47,7 @@ def _check(scenario, args, keys, model, record) -> None:
     import numpy as np
 
     from sff_jax._autodiff.check import check_gradient
-    from sff_jax._autodiff.report import output_function
+    from sff_jax._autodiff.report import CHECK_REL_STEP, output_function
     from sff_jax._scenario.keys import base_value
 
     f = output_function(scenario, args.method, args.of, keys, model=model,
@@ -62,11 +55,11 @@ def _check(scenario, args, keys, model, record) -> None:
                         max_iter=args.max_iter, guess=args.guess or "lqr")
     values = {k: base_value(scenario, k) for k in keys}
     steps = check_steps(values)
-    # check_gradient's step is rel_step * max(|x|, scale): scale = step / REL_STEP gives it
-    scale = np.array([steps[k] / REL_STEP for k in keys])
+    # check_gradient's step is rel_step * max(|x|, scale): scale = step / CHECK_REL_STEP
+    scale = np.array([steps[k] / CHECK_REL_STEP for k in keys])
     result = check_gradient(lambda x: f(x)[0], np.array(list(values.values())),
                             np.array([record["gradient"][k] for k in keys]),
-                            rel_step=REL_STEP, scale=scale)
+                            rel_step=CHECK_REL_STEP, scale=scale)
     record["finite_difference"] = dict(zip(keys, map(float, result.finite_difference),
                                            strict=True))
     record["relative_error"] = dict(zip(keys, map(float, result.relative_error), strict=True))
