@@ -17,7 +17,8 @@ import sys
 import jax
 
 import sff_jax as sj
-from sff_jax._runtime.resources import BYTES_PER_STEP, compiled_bytes
+from sff_jax._batch.memory import compiled_bytes
+from sff_jax._runtime.resources import BYTES_PER_STEP
 from sff_jax._solve.timed import METHODS
 
 

@@ -15,8 +15,9 @@ from hypothesis import strategies as st
 from test_scenario import VALID_TOML
 
 import sff_jax as sj
+from sff_jax._batch.memory import compiled_bytes
 from sff_jax._cli.main import EXIT_BAD_INPUT, EXIT_NOT_CONVERGED, EXIT_OK, main
-from sff_jax._runtime.resources import BYTES_PER_STEP, compiled_bytes
+from sff_jax._runtime.resources import BYTES_PER_STEP
 
 BASE = VALID_TOML.replace("tf_s = 2000.0", "tf_s = 200.0").replace("dt_s = 1.0", "dt_s = 2.0")
 """The README's scenario file with t_f = 200 s, Δt = 2 s (N = 100)."""

@@ -106,14 +106,3 @@ def check_solve_fits(method: str, n_steps: int, batch: int | None = None,
     check_fits(what, solve_bytes(method, n_steps, batch),
                "fewer steps: a shorter transfer.tf_s or a longer transfer.dt_s"
                + ("" if batch is None else ", or a smaller batch"))
-
-
-def __getattr__(name: str):
-    """`compiled_bytes` moved to `sff_jax._batch.memory` (it compiles a sweep's batched
-    solver, a layer above this module). Resolved here, on first use, only until
-    tests/test_bad_inputs.py and benchmarks/check_memory_estimates.py import it from there."""
-    if name == "compiled_bytes":
-        from sff_jax._batch.memory import compiled_bytes
-
-        return compiled_bytes
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
