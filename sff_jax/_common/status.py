@@ -43,7 +43,8 @@ _MESSAGES = {
     Status.MAX_ITERATIONS: "stopped at the iteration limit before meeting the tolerance: "
                            "increase max_iter, or check that the problem is feasible",
     Status.DIVERGED: "diverged: the iterates or the trajectory grew without bound or became NaN",
-    Status.FAILED: "failed: a linear solve was singular or the plant integration failed",
+    Status.FAILED: "failed: a linear solve was singular, the plant integration failed, the "
+                   "parameters were out of range, or a CasADi peer stopped without an answer",
     Status.INFEASIBLE: "infeasible: no control history within the limits [limits] reaches the "
                        "target (a separating direction proves the linearised terminal "
                        "condition unreachable on consecutive updates): raise "
