@@ -14,29 +14,16 @@ scan. G-MPSP's backward adjoint (thesis ch. 7) gets the same treatment:
 
 Layout: a state is a tuple of six arrays of shape (G,) (G scenarios of a chunk), W a tuple of
 rows of such tuples (MPSP-Euler) or of its six columns, arrays (p, G) (G-MPSP's adjoint, whose
-Runge–Kutta stages multiply the operation count: per entry it compiled in 8.3 s at batch 64,
-by columns in 5.5 s, at the same speed), and no loop body ever stacks them into one array.
-On XLA:CPU a stacked (6, G) array built inside a loop body is a concatenation the vectoriser
-cannot see through; written this way each step is one flat elementwise kernel (N = 2000,
-Euler, 64 scenarios: 0.21 ms per scenario for the update, against 0.41 ms for the
-dense-Jacobian kernel of `sff_jax._static_programming.batch_last`). Same sums in another
-order: the results agree to rounding (tested).
+Runge–Kutta stages multiply the operation count), and no loop body ever stacks them into one
+array: on XLA:CPU a stacked (6, G) array built inside a loop body is a concatenation the
+vectoriser cannot see through, while written this way each step is one flat elementwise
+kernel, about twice as fast as the dense-Jacobian kernel of
+`sff_jax._static_programming.batch_last`. Same sums in another order: the results agree to
+rounding (tested).
 
-RK4 stays on the dense kernel: the same structure through its four stages (the reverse sweep
-k̄₄ = Δt/6 W, x̄₄ = k̄₄ ∂f₄/∂X, k̄₃ = Δt/3 W + Δt x̄₄, …, four acceleration Jacobians a step)
-was correct to rounding but slower here (2.3 ms per scenario against 0.98 ms; by `jax.vjp` of
-the component-form step, 1.3 ms): the straight-line body of four stages no longer compiles
-to one tight loop, while the dense kernel's nine tangents, batched, vectorise well. Also
-measured and slower (update per scenario, 64 scenarios): the same reverse sweep with W by
-columns (2.6 ms); the nine-column step Jacobians of all N steps at once outside the scan,
-vectorised over (N, G), then only the 6×9 products in the scan: the Jacobians alone cost
-0.5–0.9 ms (their intermediates leave the cache), the product scan 0.13 ms. Later, against
-the dense kernel's 1.06 ms: its nine tangents carried as six rows (9, G) through the four
-stages with J from `acceleration_jacobian` (2.38 ms); `jax.vjp` of the batch-last step vmapped
-over the six rows of W, which needs no separate W products (2.09 ms); the Jacobians of blocks
-of 4–32 steps vectorised over (steps, G) inside the reverse scan, then the products for the
-block's steps (1.69–3.66 ms). (All with XLA's default 256-bit vectors; `sff_jax._runtime.xla_flags`
-now asks for 512, which speeds every kernel here up.)
+RK4 stays on the dense kernel: through its four stages the same structure no longer compiles to
+one tight loop, while the dense kernel's nine tangents, batched, vectorise well. The layouts
+tried and their times are in docs/performance.md (the batched Hill kernels' layouts).
 """
 
 import jax
