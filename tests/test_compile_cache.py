@@ -9,6 +9,7 @@ import subprocess
 import sys
 
 import jax
+import numpy as np
 import pytest
 
 import sff_jax as sj
@@ -53,7 +54,8 @@ def test_solver_programs_are_stored_and_found(tmp_path):
         return sorted(p.name for p in (tmp_path / "xla" / "programs").iterdir())
 
     written = stored()
-    assert any(name.startswith("solve_mpsp-") for name in written), written
+    assert any(name.startswith("solve_mpsp_euler-") for name in written), written
+    assert any(name.startswith("lqr_guess-") for name in written), written
     assert any(name.startswith("verify-") for name in written), written
     second = subprocess.run(command, env=env, capture_output=True, text=True, timeout=600)
     assert second.returncode == first.returncode, second.stderr
@@ -131,12 +133,14 @@ def test_eager_solve_programs_are_stored_whole(tmp_path):
 
     first = run()
     assert first["compiled"].count("verify") == 1, first["compiled"]  # shared by both
-    assert {"solve_mpsp", "solve_gmpsp"} <= set(first["compiled"])
+    assert {"solve_mpsp_euler", "solve_gmpsp", "lqr_guess"} <= set(first["compiled"])
     stored = sorted(p.name.split("-")[0] for p in (tmp_path / "xla" / "programs").iterdir())
-    assert stored == ["solve_gmpsp", "solve_mpsp", "verify"]
+    # the LQR guess through each method's map (Euler for MPSP-Euler, RK4 for G-MPSP)
+    assert stored == ["lqr_guess", "lqr_guess", "solve_gmpsp", "solve_mpsp_euler", "verify"]
     second = run()
     assert second["rows"] == first["rows"]
-    assert not {"solve_mpsp", "solve_gmpsp", "verify"} & set(second["traced"]), second["traced"]
+    assert not {"solve_mpsp_euler", "solve_gmpsp", "verify", "lqr_guess"} & set(
+        second["traced"]), second["traced"]
     # A damaged file is dropped and the program compiled afresh and stored again, not taken
     # from JAX's own cache (bypassed for stored programs, and holding none of them: its
     # threshold is 0 here, so it would have): XLA:CPU cannot serialise a deserialised
@@ -144,12 +148,12 @@ def test_eager_solve_programs_are_stored_whole(tmp_path):
     # load the new file and solve the same.
     assert not any(p.name.startswith(("jit_solve_", "jit_verify"))
                    for p in (tmp_path / "xla").iterdir())
-    victim = next((tmp_path / "xla" / "programs").glob("solve_mpsp-*"))
+    victim = next((tmp_path / "xla" / "programs").glob("solve_mpsp_euler-*"))
     victim.write_bytes(b"not a program")
     third = run()
-    assert third["rows"] == first["rows"] and "solve_mpsp" in third["compiled"]
+    assert third["rows"] == first["rows"] and "solve_mpsp_euler" in third["compiled"]
     fourth = run()
-    assert fourth["rows"] == first["rows"] and "solve_mpsp" not in fourth["traced"]
+    assert fourth["rows"] == first["rows"] and "solve_mpsp_euler" not in fourth["traced"]
 
 
 def test_a_user_model_is_not_stored(tmp_path):
@@ -174,3 +178,30 @@ def test_a_program_with_a_custom_call_is_not_stored():
     a, b = jnp.eye(3), jnp.ones(3)
     assert _has_custom_calls(jax.jit(jnp.linalg.solve).lower(a, b))
     assert not _has_custom_calls(jax.jit(lambda a, b: a @ b).lower(a, b))
+
+
+def test_an_eager_solve_is_the_traced_solve():
+    # An eager MPSP/G-MPSP solve runs its LQR guess, its iteration and its re-simulation as
+    # three programs (sff_jax._solve.programs); under jit they are one. Same answer to rounding.
+    scenario = sj.get_scenario("thesis-mpsp-ecc").replace(dt_s=20.0)
+    for solver in (sj.MPSP(), sj.GMPSP()):
+        eager = sj.solve(scenario, solver, model="kepler")
+        traced = jax.jit(lambda p, s=solver: sj.solve(p, s, model="kepler"))(scenario.params())
+        assert int(eager.status) == int(traced.status) == 0
+        assert int(eager.iterations) == int(traced.iterations)
+        np.testing.assert_allclose(eager.controls, traced.controls, rtol=0,
+                                   atol=1e-12 * float(np.abs(traced.controls).max()))
+        np.testing.assert_allclose(eager.effort, traced.effort, rtol=1e-12)
+        np.testing.assert_allclose(eager.terminal_error, traced.terminal_error,
+                                   rtol=0, atol=1e-9)
+
+
+def test_an_unknown_compile_option_falls_back_to_the_defaults():
+    # Eager programs ask for XLA:CPU's older emitters; a jaxlib whose XLA lacks an option
+    # compiles without it instead of failing.
+    from sff_jax._runtime.program_store import _compiled
+
+    lowered = jax.jit(lambda x: 2.0 * x).lower(1.5)
+    assert float(_compiled(lowered, {"xla_no_such_option_here": False})(1.5)) == 3.0
+    with pytest.raises(jax.errors.JaxRuntimeError):
+        lowered.compile(compiler_options={"xla_no_such_option_here": False})

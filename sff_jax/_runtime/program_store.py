@@ -34,7 +34,7 @@ import sys
 import tempfile
 import threading
 from collections.abc import Callable, Sequence
-from concurrent.futures import ThreadPoolExecutor
+from concurrent.futures import Future, ThreadPoolExecutor
 from pathlib import Path
 
 import equinox as eqx
@@ -127,7 +127,10 @@ def _traced(tree) -> bool:
 def store_directory() -> Path | None:
     """Where programs are stored: `programs/` in the compilation-cache directory, or None when
     the cache is off (then nothing is stored or loaded)."""
-    if not jax.config.jax_enable_compilation_cache:
+    with _BYPASS_LOCK:  # JAX's cache is off while stored programs compile, the store is not
+        on = (_jax_cache_bypassed.was_on if _BYPASS_DEPTH
+              else jax.config.jax_enable_compilation_cache)
+    if not on:
         return None
     directory = jax.config.jax_compilation_cache_dir
     return Path(directory) / STORE_SUBDIR if directory else None
@@ -156,19 +159,59 @@ class Pending:
     lowered: object
     output_static: dict
     path: Path | None
+    future: Future | None = None
+
+    def start(self) -> "Pending":
+        """Begin compiling on a thread of its own, so the caller traces the next program while
+        XLA compiles this one (XLA releases the interpreter); `compile()` then waits for it."""
+        with _START_LOCK:
+            if self.future is None:
+                self.future = _compile_pool().submit(self._compile)
+        return self
 
     def compile(self) -> Program:
+        """The compiled program: the started compile's, or compiled now."""
+        if self.future is not None:
+            return self.future.result()
+        return self._compile()
+
+    def _compile(self) -> Program:
         options = self.stored.compiler_options
         _JAX_CACHE_HITS.seen = False
         with _jax_cache_bypassed() if self.path is not None else contextlib.nullcontext():
-            executable = self.lowered.compile(compiler_options=options) if options \
-                else self.lowered.compile()
+            executable = _compiled(self.lowered, options)
         program = Program(executable, self.output_static["value"])
         # Only a program XLA compiled here is stored (JAX's cache is bypassed, and this guards
         # it): XLA:CPU cannot serialise a deserialised executable again.
         if self.path is not None and not _JAX_CACHE_HITS.seen:
             _write(self.path, executable, program.output_static)
         return program
+
+
+def _compiled(lowered, options: dict | None):
+    """`lowered` compiled with XLA `options`, or without them where this jaxlib's XLA does not
+    know one (they only ever trade compile time for run time)."""
+    if options:
+        try:
+            return lowered.compile(compiler_options=options)
+        except jax.errors.JaxRuntimeError as error:
+            if "No such compile option" not in str(error):
+                raise
+    return lowered.compile()
+
+
+_START_LOCK = threading.Lock()
+_POOL: ThreadPoolExecutor | None = None
+
+
+def _compile_pool() -> ThreadPoolExecutor:
+    """The threads started compiles run on (`Pending.start`, under `_START_LOCK`): one per
+    core, at least two."""
+    global _POOL
+    if _POOL is None:
+        _POOL = ThreadPoolExecutor(max(2, os.cpu_count() or 2),
+                                   thread_name_prefix="sff-jax-compile")
+    return _POOL
 
 
 _BYPASS_LOCK = threading.Lock()

@@ -199,6 +199,10 @@ class AbstractIterativeSolver(AbstractSolver):
     def label(self) -> str:
         return self.method
 
+    guess_scheme: ClassVar[str] = "rk4"
+    """The discrete map the LQR guess is flown through (`sff_jax._static_programming.mpsp.
+    lqr_guess`)."""
+
 
 class MPSP(AbstractIterativeSolver):
     """Model Predictive Static Programming (thesis ch. 6) on the model discretised by `scheme`:
@@ -221,6 +225,10 @@ class MPSP(AbstractIterativeSolver):
     @property
     def label(self) -> str:
         return f"mpsp-{self.scheme}"
+
+    @property
+    def guess_scheme(self) -> str:
+        return self.scheme
 
     def run(self, params, model, *, guess="lqr", controls0=None, unrolled=False):
         return mpsp_run(params, model, scheme=self.scheme, guess=guess, controls0=controls0,
