@@ -83,33 +83,18 @@ def _sign_iteration(H, max_iter, tol):
     return W, k, change <= tol
 
 
-def _refine(A, B, Q, R, P, refine_steps: int) -> tuple[Array, Array]:
-    """`refine_steps` Newton–Kleinman steps from P, P ← X with A_cᵀX + XA_c + Q + KᵀRK = 0
-    (K = R⁻¹BᵀP, A_c = A − BK), and whether A − GP is Hurwitz at the result: by Lyapunov's
-    theorem, iff Y with A_cᵀY + YA_c + I = 0 is positive definite (elimination pivots:
-    GPU-safe).
+def _is_stabilising(A, B, R, P) -> Array:
+    """Whether A − BR⁻¹BᵀP is Hurwitz: by Lyapunov's theorem, iff the solution X of
+    A_cᵀX + XA_c + I = 0 is positive definite (elimination pivots: GPU-safe)."""
+    Ac = A - B @ small_linalg.solve(R, B.T @ P)
+    X = solve_lyapunov(Ac, jnp.eye(A.shape[0], dtype=A.dtype))
+    return small_linalg.is_positive_definite(X)
 
-    Each pass solves one Kronecker system with both right-hand sides (the step's and the test's
-    I) in one `fori_loop`, so the program holds one copy of the n²×n² elimination; the last
-    pass only tests (its step is not taken)."""
-    n = A.shape[0]
-    eye = jnp.eye(n, dtype=A.dtype)
 
-    def sym(v):
-        X = v.reshape(n, n)
-        return 0.5 * (X + X.T)
-
-    def body(i, carry):
-        P, _ = carry
-        K = small_linalg.solve(R, B.T @ P)
-        Ac = A - B @ K
-        L = jnp.kron(Ac.T, eye) + jnp.kron(eye, Ac.T)  # row-major vec(AᵀX + XA)
-        rhs = -jnp.stack([(Q + K.T @ R @ K).reshape(-1), eye.reshape(-1)], axis=1)
-        X = small_linalg.solve(L, rhs)
-        return jnp.where(i < refine_steps, sym(X[:, 0]), P), sym(X[:, 1])
-
-    P, Y = jax.lax.fori_loop(0, refine_steps + 1, body, (P, jnp.zeros_like(P)))
-    return P, small_linalg.is_positive_definite(Y)
+def _kleinman_step(A, B, Q, R, P):
+    K = small_linalg.solve(R, B.T @ P)
+    Ac = A - B @ K
+    return solve_lyapunov(Ac, Q + K.T @ R @ K)
 
 
 def _solve(A, B, Q, R, max_iter, tol, refine_steps):
@@ -122,28 +107,31 @@ def _solve(A, B, Q, R, max_iter, tol, refine_steps):
     lhs = jnp.concatenate([W[:n, n:], W[n:, n:] + eye])
     rhs = -jnp.concatenate([W[:n, :n] + eye, W[n:, :n]])
     P = small_linalg.lstsq(lhs, rhs)
-    P, stabilising = _refine(A, B, Q, R, 0.5 * (P + P.T), refine_steps)
-    return P, iterations, settled, stabilising
+    P = 0.5 * (P + P.T)
+    for _ in range(refine_steps):
+        P = _kleinman_step(A, B, Q, R, P)
+    return P, iterations, settled
 
 
 @functools.partial(jax.custom_jvp, nondiff_argnums=(4, 5, 6))
 def _care(A, B, Q, R, max_iter, tol, refine_steps):
-    return _solve(A, B, Q, R, max_iter, tol, refine_steps)
+    P, iterations, settled = _solve(A, B, Q, R, max_iter, tol, refine_steps)
+    return P, iterations, settled
 
 
 @_care.defjvp
 def _care_jvp(max_iter, tol, refine_steps, primals, tangents):
     A, B, Q, R = primals
     dA, dB, dQ, dR = tangents
-    P, iterations, settled, stabilising = _care(A, B, Q, R, max_iter, tol, refine_steps)
+    P, iterations, settled = _care(A, B, Q, R, max_iter, tol, refine_steps)
     R_inv_Bt = small_linalg.solve(R, B.T)
     G = B @ R_inv_Bt
     dG = dB @ R_inv_Bt + R_inv_Bt.T @ dB.T - R_inv_Bt.T @ dR @ R_inv_Bt
     Ac = A - G @ P
     dP = solve_lyapunov(Ac, dA.T @ P + P @ dA + dQ - P @ dG @ P)
-    zeros = tuple(jax.custom_derivatives.zero_from_primal(x, symbolic_zeros=False)
-                  for x in (iterations, settled, stabilising))
-    return (P, iterations, settled, stabilising), (dP, *zeros)
+    zeros = (jax.custom_derivatives.zero_from_primal(iterations, symbolic_zeros=False),
+             jax.custom_derivatives.zero_from_primal(settled, symbolic_zeros=False))
+    return (P, iterations, settled), (dP, *zeros)
 
 
 @functools.partial(jax.jit, static_argnames=("max_iter", "tol", "refine_steps"))
@@ -160,9 +148,10 @@ def solve_care(A: Float[Array, "n n"], B: Float[Array, "n m"], Q: Float[Array, "
     status. Differentiable in A, B, Q, R (implicit); works under `jit` and `vmap`.
     """
     A, B, Q, R = (jnp.asarray(M, dtype=jnp.float64) for M in (A, B, Q, R))
-    P, iterations, settled, stabilising = _care(A, B, Q, R, max_iter, tol, refine_steps)
+    P, iterations, settled = _care(A, B, Q, R, max_iter, tol, refine_steps)
     residual = jax.lax.stop_gradient(relative_residual(A, B, Q, R, P))
     finite = jnp.all(jnp.isfinite(P))
+    stabilising = jax.lax.stop_gradient(_is_stabilising(A, B, R, P))
     status = jnp.where(
         ~finite | ~(residual <= RESIDUAL_TOL) | ~stabilising, Status.FAILED,
         jnp.where(settled, Status.CONVERGED, Status.MAX_ITERATIONS)).astype(jnp.int32)
