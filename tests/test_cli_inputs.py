@@ -158,7 +158,10 @@ def _interrupt_once_compiling(argv, started, tmp_path, wait_s=2.0) -> tuple[int,
     (as a shell's job control starts it), send SIGINT `wait_s` after `started` (a text on its
     stderr, or a file) appears (with the default, the compile is then under way), and return
     its status and stderr."""
-    env = {**os.environ, "SFF_JAX_CACHE_DIR": "off"}
+    # no cache at all: the suite's shared JAX_COMPILATION_CACHE_DIR would win over
+    # SFF_JAX_CACHE_DIR=off and hand over the programs an earlier test stored
+    env = {k: v for k, v in os.environ.items() if k != "JAX_COMPILATION_CACHE_DIR"}
+    env["SFF_JAX_CACHE_DIR"] = "off"
     log = tmp_path / "stderr.txt"
     with open(log, "w", encoding="utf-8") as err:
         proc = subprocess.Popen([sys.executable, "-m", "sff_jax", *argv], env=env,
@@ -185,7 +188,7 @@ def test_ctrl_c_while_solve_compiles_exits_130(tmp_path):
     the interpreter tore down under the compile threads; it exits 130 with one line."""
     for _ in range(2):
         code, err = _interrupt_once_compiling(["solve", "--method", "mpsp"], ": compiling",
-                                              tmp_path)
+                                              tmp_path, wait_s=1.0)
         assert code == 130, err
         assert err.strip().splitlines()[-1] == "sff-jax: interrupted"
         assert "Traceback" not in err

@@ -224,9 +224,11 @@ GRADIENTS_PAGE = Path(__file__).resolve().parents[1] / "docs" / "gradients.md"
 
 def test_the_gradients_page_prints_what_grad_prints():
     """The page's `sff-jax grad --check` output is this code's, line for line, as a user runs
-    it: in a process with the shipped XLA flags (the suite's level 0 rounds differently, and a
-    finite difference of a converged solve shows it in its eighth digit); the timing line
-    (machine-dependent) only by its form."""
+    it: in a process with the shipped XLA flags (the suite's level 0 rounds differently). The
+    value, the gradients and the steps are compared exactly; each finite difference to 1e-7
+    relative and its error to below 1e-6 (a central difference of a solve converged to its
+    tolerance moves in its eighth digit from run to run on a busy machine: XLA:CPU's threaded
+    reductions round differently); the timing line (machine-dependent) only by its form."""
     text = GRADIENTS_PAGE.read_text(encoding="utf-8")
     block = re.search(r"```text\n\$ sff-jax grad (.*?)\n```", text, re.S).group(1)
     command, *page_lines = block.replace("\\\n", " ").splitlines()
@@ -240,5 +242,11 @@ def test_the_gradients_page_prints_what_grad_prints():
         if page_line.startswith("time: "):
             assert re.fullmatch(r"time: solve [\d.]+ ms, value\+gradient [\d.]+ ms "
                                 r"\([\d.]+x\), compile [\d.]+ s", run_line), run_line
-        else:
+        elif page_line.startswith(("key ", "mpsp on ")):
             assert run_line == page_line
+        else:
+            key, grad, fd, err, step = page_line.split()
+            run_key, run_grad, run_fd, run_err, run_step = run_line.split()
+            assert (run_key, run_grad, run_step) == (key, grad, step), run_line
+            assert float(run_fd) == pytest.approx(float(fd), rel=1e-7), run_line
+            assert float(run_err) < 1e-6 and float(err) < 1e-6, run_line
