@@ -18,8 +18,8 @@ from sff_jax._scoring.solution import Solution, resimulated_fields, with_truth_f
 
 EAGER_COMPILER_OPTIONS = {"xla_cpu_use_fusion_emitters": False}
 """XLA options of an eager solve's programs: XLA:CPU's older loop emitters for fused kernels,
-which compile these programs in about half the time and run them as fast (docs/performance.md,
-a first solve's compile). The batched and traced solves keep XLA's defaults: their kernels run
+which cut a first eager solve by 9–35 % and run later ones as fast (docs/performance.md, a
+first solve's compile). The batched and traced solves keep XLA's defaults: their kernels run
 faster with the newer emitters."""
 
 _SOLVERS: dict[str, StoredJit] = {}
