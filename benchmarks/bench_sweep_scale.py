@@ -21,7 +21,6 @@ small one's means memory does not grow with the row count). Not a test: no thres
 
 import argparse
 import os
-import platform
 import resource
 import shutil
 import tempfile
@@ -33,6 +32,7 @@ import jax.numpy as jnp
 import sff_jax as sj
 import sff_jax._batch.sweep as sweep
 from sff_jax._batch.sweep import _device_layout, batch_solver, check_table, table_params
+from sff_jax._runtime.environment import cpu_model
 
 HOST = {}
 """Seconds of host work per step, and of waiting for the device ("wait")."""
@@ -52,17 +52,6 @@ def _timed(name, fn, wait=False):
             HOST["wait"] = HOST.get("wait", 0.0) + t1 - t0
             HOST[name] = HOST.get(name, 0.0) + time.perf_counter() - t1
     return timed
-
-
-def _cpu_model() -> str:
-    try:
-        with open("/proc/cpuinfo", encoding="utf-8") as f:
-            for line in f:
-                if line.startswith("model name"):
-                    return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or "unknown CPU"
 
 
 def _peak_mib() -> float:
@@ -100,7 +89,7 @@ def main():
     parser.add_argument("--scheme", default="euler", help="MPSP's map: euler or rk4")
     args = parser.parse_args()
     print(f"device {jax.devices()[0].device_kind} ({jax.default_backend()}) x{jax.device_count()}"
-          f", {_cpu_model()}, {os.cpu_count()} cores, dtype {jnp.zeros(()).dtype}, "
+          f", {cpu_model()}, {os.cpu_count()} cores, dtype {jnp.zeros(()).dtype}, "
           f"jax {jax.__version__}, sff_jax {sj.__version__}")
     print(f"MPSP-{args.scheme}, N = {args.N}, chunk {args.chunk}", flush=True)
     base = sj.get_scenario("thesis-mpsp-ecc").replace(tf_s=float(args.N))

@@ -21,7 +21,6 @@ lowered and compiled for it, with the time of each phase (JAX's compile events).
 
 import argparse
 import os
-import platform
 import statistics
 import subprocess
 import sys
@@ -44,19 +43,10 @@ MAIN_JOB = ["compare", "--scenario", "thesis-mpsp-ecc", "--methods", "mpsp,gmpsp
 SUBCOMMANDS = ["", "scenarios", "simulate", "solve", "compare", "sweep", "guide", "bench", "grad"]
 
 
-def cpu_model() -> str:
-    try:
-        with open("/proc/cpuinfo", encoding="utf-8") as f:
-            for line in f:
-                if line.startswith("model name"):
-                    return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or "unknown CPU"
-
-
 def environment_line() -> str:
     import jax
+
+    from sff_jax._runtime.environment import cpu_model
     return (f"{cpu_model()}, {os.cpu_count()} cores, jax {jax.__version__}, float64, "
             f"{time.strftime('%Y-%m-%d %H:%M %Z')}")
 

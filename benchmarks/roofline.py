@@ -24,7 +24,6 @@ per-scenario times by about two (`sff-jax bench` measures that). Not a test: no 
 """
 
 import argparse
-import platform
 import statistics
 import time
 
@@ -36,23 +35,13 @@ from sff_jax._batch.bench import bench_scenarios
 from sff_jax._batch.sweep import stack_params
 from sff_jax._dynamics.discrete import DiscreteMap
 from sff_jax._dynamics.model import get_model
+from sff_jax._runtime.environment import cpu_model
 from sff_jax._scenario.relative_orbit import initial_state, target_state
 from sff_jax._static_programming import batch_last as bl
 from sff_jax._static_programming import gmpsp as gm
 from sff_jax._static_programming import hill_kernel as hk
 from sff_jax._static_programming.iteration import closed_form_update_last
 from sff_jax._static_programming.mpsp import initial_guess
-
-
-def _cpu_model() -> str:
-    try:
-        for line in open("/proc/cpuinfo", encoding="utf-8"):
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or "unknown CPU"
-
 
 ARITHMETIC = {"add", "sub", "mul", "div", "neg", "max", "min", "abs", "square", "sign",
               "select_n", "rem", "floor", "ceil", "round", "clamp", "integer_pow"}
@@ -112,7 +101,7 @@ def main():
     parser.add_argument("--peak-gbs", type=float, default=8.0)
     args = parser.parse_args()
     N, G = args.N, args.chunk
-    print(f"CPU {_cpu_model()}, device {jax.devices()[0].device_kind} x1, "
+    print(f"CPU {cpu_model()}, device {jax.devices()[0].device_kind} x1, "
           f"dtype {jnp.zeros(()).dtype}, jax {jax.__version__}, N {N}, chunk {G}, "
           f"medians of {args.repeats}")
     scenarios = bench_scenarios(N, G)

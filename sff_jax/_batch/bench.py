@@ -316,7 +316,8 @@ def peer_ratios(results: list[dict]) -> list[dict]:
 
 def format_bench(report: dict) -> str:
     """The report as a text table."""
-    lines = [f"device {report['device']} x{report['devices']}, {report['dtype']}, "
+    cpu = f"{report['cpu']}, " if report.get("cpu") else ""
+    lines = [f"device {report['device']} x{report['devices']}, {report['dtype']}, {cpu}"
              f"{report['cores']} cores, jax {report['versions']['jax']}, model {report['model']}, "
              f"medians of {report['repeats']}"
              + (f", limits {report['limits']} at {report['limit_fraction']:g} of the unbounded "
