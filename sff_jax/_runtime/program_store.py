@@ -10,18 +10,19 @@ jaxlib versions, the package's own source, `XLA_FLAGS`, the device and the CPU) 
 the compiled executable (`jax.experimental.serialize_executable`) with the static part of its
 output. A second process with the same key loads it and runs: no trace, no lowering, no XLA.
 
-What is stored is only what the key can vouch for, and what a fresh process can run: no
-program with a custom call (LAPACK's, whose target a process registers only when it lowers
-one: the finite-time SDRE's), and arguments whose Python objects are the package's own (a
-built-in model, a solver object, `ScenarioParams`) or plain values. A user's own `Model`
-subclass (its code is not in the key), an argument whose description holds a memory address,
-or a call under `jit`/`vmap`/`grad` (tracers) runs as `equinox.filter_jit` would, with
-JAX's own cache. The store lives in the compilation cache's directory (`programs/` inside it),
-is on and off with it (`SFF_JAX_CACHE_DIR=off`), and is safe to delete; a file that cannot be
-read, or whose program does not run, is dropped and compiled afresh. The store is these
-programs' only cache: they compile with JAX's own cache bypassed, because XLA:CPU cannot
-serialise an executable that was itself deserialised (its copy would fail to run with
-"Function … not found"), and one served from JAX's cache could never be stored.
+What is stored is only what the key can vouch for, and what a fresh process can run: no program
+with a custom call (LAPACK's, whose target a process registers only when it lowers one: the
+finite-time SDRE's), and arguments whose Python objects are the package's own (a built-in model,
+a solver object, `ScenarioParams`) or plain values. A user's own `Model` subclass (its code is
+not in the key) or an argument whose description holds a memory address is compiled but not
+stored, with JAX's own cache; calls under `jit`/`vmap`/`grad` (tracers) never come here
+(`sff_jax._solve.solvers` runs them through `equinox.filter_jit`). The store lives in the
+compilation cache's directory (`programs/` inside it), is on and off with it
+(`SFF_JAX_CACHE_DIR=off`), and is safe to delete; a file that cannot be read, or whose program
+does not run, is dropped and compiled afresh. The store is these programs' only cache: they
+compile with JAX's own cache bypassed, because XLA:CPU cannot serialise an executable that was
+itself deserialised (its copy would fail to run with "Function … not found"), and one served
+from JAX's cache could never be stored.
 """
 
 import contextlib
@@ -118,10 +119,6 @@ def _is_dynamic(x) -> bool:
 
 def _split(args):
     return eqx.partition(args, _is_dynamic, is_leaf=lambda x: isinstance(x, jax.ShapeDtypeStruct))
-
-
-def _traced(tree) -> bool:
-    return any(isinstance(leaf, jax.core.Tracer) for leaf in jax.tree.leaves(tree))
 
 
 def store_directory() -> Path | None:
@@ -299,32 +296,18 @@ def _read(path: Path, leaves) -> Program | None:
 
 
 class StoredJit:
-    """`equinox.filter_jit(fn)` whose eager calls are compiled once per key and kept on disk
-    (module docstring). Called with tracers it is `filter_jit` itself (inlined into the outer
-    program). `compiler_options`: XLA options for this program's compile."""
+    """A function whose eager calls are compiled once per key and kept on disk (module
+    docstring): `prepare(*args)` finds the program or traces and lowers it, `Pending.compile`
+    compiles it, `Program.run` runs it. Calls under a trace take `equinox.filter_jit` instead
+    (`sff_jax._solve.solvers`). `compiler_options`: XLA options for this program's compile."""
 
     def __init__(self, fn: Callable, name: str, compiler_options: dict | None = None):
         self.fn = fn
         self.name = name
         self.compiler_options = compiler_options or None
-        self._jitted = eqx.filter_jit(fn)
         self._memory: dict[str, Program] = {}
         self._pending: dict[str, Pending] = {}
         self._lock = threading.Lock()
-
-    def __call__(self, *args):
-        if _traced(args):
-            return self._jitted(*args)
-        program = self.program(*args)
-        try:
-            return program.run(args)
-        except jax.errors.JaxRuntimeError as error:
-            if " not found" not in str(error):
-                raise
-            # A stored program that does not run (see `Pending.compile`): forget it and
-            # compile afresh.
-            self.forget(*args)
-            return self.program(*args).run(args)
 
     def forget(self, *args) -> None:
         """Drop the program for `args` from this process and from the store."""
@@ -348,32 +331,23 @@ class StoredJit:
         digest = hashlib.sha256((text + environment_fingerprint()).encode()).hexdigest()
         return f"{self.name}-{digest[:40]}", storable
 
-    def lookup(self, *args) -> Program | None:
-        """The program for `args` if this process has it or the store holds it, else None."""
+    def prepare(self, *args) -> Program | Pending:
+        """The program for `args` (this process's, or the store's), or, when there is none
+        yet, its traced and lowered form to compile (`Pending.compile`, `Pending.start`, or
+        several at once with `compile_all`)."""
         key, storable = self._key(args)
         with self._lock:
             if key in self._memory:
                 return self._memory[key]
-        directory = store_directory()
-        if not storable or directory is None:
-            return None
-        dynamic, _ = _split(args)
-        program = _read(directory / key, jax.tree.leaves(dynamic))
-        if program is not None:
-            with self._lock:
-                self._memory[key] = program
-        return program
-
-    def prepare(self, *args) -> Program | Pending:
-        """The program for `args`, or, when there is none yet, its traced and lowered form to
-        compile (`Pending.compile`, or several at once with `compile_all`)."""
-        found = self.lookup(*args)
-        if found is not None:
-            return found
-        key, storable = self._key(args)
-        with self._lock:
             if key in self._pending:  # prepared already, not compiled yet (shared)
                 return self._pending[key]
+        directory = store_directory()
+        if storable and directory is not None:
+            program = _read(directory / key, jax.tree.leaves(_split(args)[0]))
+            if program is not None:
+                with self._lock:
+                    self._memory[key] = program
+                return program
         dynamic, static = _split(args)
         tree = jax.tree.structure(dynamic)
         output_static = {}
@@ -400,23 +374,13 @@ class StoredJit:
             self._pending.pop(pending.key, None)
         return program
 
-    def program(self, *args) -> Program:
-        """The compiled program for `args`: from this process, the store, or compiled now."""
-        prepared = self.prepare(*args)
-        if isinstance(prepared, Program):
-            return prepared
-        return self.remember(prepared, prepared.compile())
-
 
 def compile_all(prepared: Sequence[Program | Pending]) -> list[Program]:
-    """Compile the pending programs of `prepared` at once, one thread each (XLA releases the
-    interpreter while it compiles, so programs compile side by side on the machine's cores);
-    those already compiled pass through."""
+    """Compile the pending programs of `prepared` at once, side by side on the machine's cores
+    (`Pending.start`); those already compiled pass through."""
     pending = list({id(p): p for p in prepared if isinstance(p, Pending)}.values())
-    if len(pending) > 1:
-        with ThreadPoolExecutor(len(pending)) as pool:
-            done = dict(zip(map(id, pending), pool.map(Pending.compile, pending), strict=True))
-    else:
-        done = {id(p): p.compile() for p in pending}
+    for p in pending:
+        p.start()
+    done = {id(p): p.compile() for p in pending}
     return [p.stored.remember(p, done[id(p)]) if isinstance(p, Pending) else p
             for p in prepared]

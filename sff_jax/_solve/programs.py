@@ -1,12 +1,13 @@
-"""The compiled programs of an eager solve: the solver's, and the truth re-simulation's that
-every MPSP and G-MPSP solve of a process shares.
+"""The compiled programs of an eager solve: the solver's, and for MPSP and G-MPSP the LQR
+guess's and the truth re-simulation's, which the methods of a process share.
 
 `sff_jax.solve` called outside `jit`/`vmap`/`grad`, and the CLI's timed solves, run through
 here. Each program is a `StoredJit` (`sff_jax._runtime.program_store`): compiled once per
 process and kept whole in the compilation cache, so a second process loads it without tracing.
-For MPSP and G-MPSP the re-simulation on the truth plant is a program of its own, a function of
-the controls, the target and the status alone (`resimulated_fields`): one compile serves every
-method of the process, and it compiles side by side with the solver's program (`compile_all`).
+For MPSP and G-MPSP the LQR guess (`lqr_controls`) and the re-simulation on the truth plant (a
+function of the controls, the target and the status alone, `resimulated_fields`) are programs
+of their own: one compile of each serves every method of the process, and they compile side by
+side with the solver's program (`PreparedSolve`).
 """
 
 import jax
@@ -57,12 +58,6 @@ GUESS = StoredJit(lqr_controls, "lqr_guess", EAGER_COMPILER_OPTIONS)
 """The LQR guess of MPSP/G-MPSP solves: (params, model, scheme); MPSP-RK4 and G-MPSP share it."""
 
 
-def verifies_apart(solver) -> bool:
-    """Whether a solve by `solver` runs the truth re-simulation as a program of its own
-    (`VERIFY`): MPSP and G-MPSP, whose solver programs are the large ones."""
-    return solver.iterative
-
-
 def guesses_apart(params, solver, guess) -> bool:
     """Whether a solve by `solver` from `guess` computes its LQR guess as a program of its own
     (`GUESS`): MPSP and G-MPSP from "lqr" on the energy cost (the fuel cost's homotopy starts
@@ -82,8 +77,8 @@ class PreparedSolve:
     re-simulation are shared by the methods of a process (`compare`)."""
 
     def __init__(self, body, params, solver, model, guess, adjoint, verify: bool):
-        self.params, self.solver, self.model = params, solver, model
-        apart = verify and verifies_apart(solver)
+        self.params = params
+        apart = verify and solver.iterative  # the re-simulation a program apart (`VERIFY`)
         self.guess_args = (params, model, solver.guess_scheme) \
             if guesses_apart(params, solver, guess) else None
         if self.guess_args is not None:
@@ -102,11 +97,6 @@ class PreparedSolve:
         if self.plant is not None:
             parts.append(_started(VERIFY.prepare(*self._verify_args())))
         return parts
-
-    @property
-    def compiled(self) -> bool:
-        """Whether every program is ready (found in this process or the store)."""
-        return all(isinstance(p, Program) for p in self.parts)
 
     def compile(self) -> "PreparedSolve":
         self.parts = compile_all(self.parts)
