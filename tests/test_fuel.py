@@ -127,6 +127,14 @@ def test_feedback_methods_refuse_a_fuel_objective():
             sj.solve(s, solver)
 
 
+def test_timed_solves_check_their_inputs_as_solve_does():
+    # the CLI's timed solves build their programs without `solve`: they run its checks too
+    from sff_jax._solve.timed import solve_timed
+
+    with pytest.raises(ValueError, match="objective.cost = 'fuel'"):
+        solve_timed(_fuel_scenario("ecc", "ball", None), "lqr")
+
+
 def test_an_infeasible_fuel_limit_ends_infeasible():
     s, _, peaks = _energy("ecc")
     s = s.replace(objective=sj.Objective("fuel", "ball"),

@@ -494,6 +494,26 @@ def _check_params(params) -> None:
                     f"{type(params).__name__}")
 
 
+def checked_inputs(params, solver, model, adjoint, verify) -> Model:
+    """`solve`'s arguments checked (a clear `TypeError`/`ValueError` for each kind of wrong
+    one), and the model they resolve to (`get_model`; None: the solver's default). The CLI's
+    timed solves check theirs here too (`sff_jax._solve.timed`)."""
+    if not isinstance(solver, AbstractSolver):
+        raise TypeError(f"solver must be a solver object such as sff_jax.MPSP(), not "
+                        f"{solver!r}")
+    _check_params(params)
+    if not isinstance(adjoint, AbstractAdjoint):
+        raise TypeError(f"adjoint must be ImplicitAdjoint() or UnrolledAdjoint(...), not "
+                        f"{adjoint!r}")
+    _check_bool("verify", verify)
+    model = get_model(default_model_name(solver, params) if model is None else model)
+    if not solver.iterative and not isinstance(solver, IPOPT):
+        if params.objective.cost == "fuel":
+            raise ValueError(f"objective.cost = 'fuel': {solver.method} is a feedback law with "
+                             "no objective to choose; MPSP, GMPSP and IPOPT minimise the fuel")
+    return model
+
+
 _THROW_MESSAGES = [f"the solve did not converge: {Status.message(code)} (status "
                    f"{Status(code).label})" for code in Status]
 """The message `throw=True` raises for each status (indexed by its code)."""
@@ -546,20 +566,8 @@ def solve(params: ScenarioParams | Scenario, solver: AbstractSolver, *,
 
     **Returns:** a `Solution`; under `vmap` every array field gains a leading batch axis.
     """
-    if not isinstance(solver, AbstractSolver):
-        raise TypeError(f"solver must be a solver object such as sff_jax.MPSP(), not "
-                        f"{solver!r}")
-    _check_params(params)
-    if not isinstance(adjoint, AbstractAdjoint):
-        raise TypeError(f"adjoint must be ImplicitAdjoint() or UnrolledAdjoint(...), not "
-                        f"{adjoint!r}")
+    model = checked_inputs(params, solver, model, adjoint, verify)
     _check_bool("throw", throw)
-    _check_bool("verify", verify)
-    model = get_model(default_model_name(solver, params) if model is None else model)
-    if not solver.iterative and not isinstance(solver, IPOPT):
-        if params.objective.cost == "fuel":
-            raise ValueError(f"objective.cost = 'fuel': {solver.method} is a feedback law with "
-                             "no objective to choose; MPSP, GMPSP and IPOPT minimise the fuel")
     if isinstance(solver, IPOPT):
         if not isinstance(params, Scenario):
             raise TypeError(f"{type(solver).__name__}() runs on the host from the Scenario: "

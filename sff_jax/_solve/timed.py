@@ -8,7 +8,6 @@ from collections.abc import Callable
 import jax
 import numpy as np
 
-from sff_jax._dynamics.model import get_model
 from sff_jax._scenario.scenario import Scenario
 from sff_jax._scoring.solution import Solution
 from sff_jax._solve.solvers import (
@@ -104,10 +103,11 @@ class Timed:
 def _prepared(scenario: Scenario, method: str, max_iter: int | None = None, **options):
     """The eager solve of `scenario` by CLI `method`, traced and lowered (`PreparedSolve`)."""
     from sff_jax._solve.programs import PreparedSolve
-    from sff_jax._solve.solvers import DEFAULT_ADJOINT, _solve_body
+    from sff_jax._solve.solvers import DEFAULT_ADJOINT, _solve_body, checked_inputs
 
     solver, model, guess = method_solver(method, max_iter=max_iter, **options)
-    model = get_model(model or default_model(method, scenario))
+    model = checked_inputs(scenario, solver, model or default_model(method, scenario),
+                           DEFAULT_ADJOINT, True)
     return PreparedSolve(_solve_body, scenario.params(), solver, model, guess,
                          DEFAULT_ADJOINT, True)
 
