@@ -150,11 +150,10 @@ def score(method: str, params: ScenarioParams, controls, states, status, iterati
     return with_truth_states(solution, truth_states)
 
 
-def truth_fields(controls, target, status, truth_states, success=True) -> tuple:
+def truth_fields(target, status, truth_states, success=True) -> tuple:
     """The truth-plant fields of a solution from its re-simulated `truth_states` (N+1, 6):
     (status, truth_states, terminal_error, rho_error_pct), the status `failed` unless the
     simulation succeeded (`success`), `diverged` if its final state is not finite."""
-    del controls
     status = jnp.where(success, status, Status.FAILED)
     status = jnp.where(jnp.all(jnp.isfinite(truth_states[-1])), status, Status.DIVERGED)
     final = truth_states[-1]
@@ -171,8 +170,8 @@ def with_truth_fields(solution: Solution, fields: tuple) -> Solution:
 
 def with_truth_states(solution: Solution, truth_states, success=True) -> Solution:
     """`solution` with its truth-plant fields from `truth_states` (N+1, 6) (`truth_fields`)."""
-    return with_truth_fields(solution, truth_fields(solution.controls, solution.target,
-                                                    solution.status, truth_states, success))
+    return with_truth_fields(solution, truth_fields(solution.target, solution.status,
+                                                    truth_states, success))
 
 
 def resimulated_fields(controls, target, status, params: ScenarioParams, plant) -> tuple:
@@ -182,7 +181,7 @@ def resimulated_fields(controls, target, status, params: ScenarioParams, plant) 
     program serves every method of a process (`sff_jax._solve.programs`)."""
     truth = simulate(plant, params.plant, initial_state(params), controls, params.dt,
                      throw=False)
-    return truth_fields(controls, target, status, truth.states, truth.success)
+    return truth_fields(target, status, truth.states, truth.success)
 
 
 def verify_solution(solution: Solution, params: ScenarioParams, plant=None) -> Solution:
