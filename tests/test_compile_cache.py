@@ -205,3 +205,35 @@ def test_an_unknown_compile_option_falls_back_to_the_defaults():
     assert float(_compiled(lowered, {"xla_no_such_option_here": False})(1.5)) == 3.0
     with pytest.raises(jax.errors.JaxRuntimeError):
         lowered.compile(compiler_options={"xla_no_such_option_here": False})
+
+
+def test_traced_once_kernels_compute_what_their_bodies_compute():
+    """A `traced_once` kernel is one call in the program, which XLA inlines before it optimises:
+    batched and differentiated, it computes what its body written inline computes, bit for bit
+    (the model fields, the truth plant's Hill-frame maps, the small linear solves)."""
+    from sff_jax._common import small_linalg
+    from sff_jax._dynamics import hill_models, truth
+
+    p = sj.get_scenario("thesis-mpsp-j2").params().dynamics
+    rng = np.random.default_rng(7)
+    ts = jax.numpy.asarray(rng.uniform(0.0, 5000.0, 16))
+    X = jax.numpy.asarray(rng.normal(0.0, [1.0, 1e-3, 1.0, 1e-3, 1.0, 1e-3], (16, 6)))
+    U = jax.numpy.asarray(rng.normal(0.0, 1e-6, (16, 3)))
+    x12 = jax.vmap(truth.truth_initial_state, in_axes=(0, None))(X, p)
+    A = jax.numpy.asarray(rng.normal(size=(16, 6, 6)))
+    cases = {
+        "kepler": (hill_models.kepler, (ts, X, U, p), (0, 0, 0, None)),
+        "j2": (hill_models.j2, (ts, X, U, p), (0, 0, 0, None)),
+        "hcw": (hill_models.hcw, (ts, X, U, p), (0, 0, 0, None)),
+        "truth": (truth.truth, (ts, x12, U, p), (0, 0, 0, None)),
+        "truth_to_hill": (truth.truth_to_hill, (x12, p), (0, None)),
+        "truth_with_hill": (truth.truth_with_hill, (x12, X, p), (0, 0, None)),
+        "eliminate": (small_linalg._eliminate, (A, X[:, :, None]), (0, 0)),
+    }
+    for name, (kernel, args, axes) in cases.items():
+        body = kernel.__wrapped__
+        for fn in (lambda f: f, lambda f: (lambda *a: jax.jvp(f, a, a)[1])):
+            got = jax.jit(jax.vmap(fn(kernel), in_axes=axes))(*args)
+            want = jax.jit(jax.vmap(fn(body), in_axes=axes))(*args)
+            for g, w in zip(jax.tree.leaves(got), jax.tree.leaves(want), strict=True):
+                np.testing.assert_array_equal(g, w, err_msg=name)

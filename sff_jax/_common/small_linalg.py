@@ -14,8 +14,10 @@ import jax
 import jax.numpy as jnp
 
 from sff_jax._common.custom_types import Array, Float
+from sff_jax._common.traced_once import traced_once
 
 
+@traced_once
 def _eliminate(A: Float[Array, "n n"], C: Float[Array, "n k"]) -> tuple[Array, Array]:
     """A⁻¹C and log|det A| by LU factorisation with partial (row) pivoting (the arithmetic of
     LAPACK's unblocked getrf + getrs), the row operations applied to C as they happen, then
@@ -85,6 +87,7 @@ def lstsq(A: Float[Array, "r n"], B: Float[Array, "r k"]) -> Float[Array, "n k"]
     return solve(As.T @ As, As.T @ B) * scale[:, None]
 
 
+@traced_once
 def is_positive_definite(S: Float[Array, "n n"]) -> Array:
     """Whether the symmetric S is positive definite: all pivots of Gaussian elimination
     without pivoting are positive (Sylvester's criterion)."""

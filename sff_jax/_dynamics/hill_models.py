@@ -8,6 +8,7 @@ All share the signature `f(t, X, U, params) -> Ẋ` with X the Hill state [x, �
 import jax.numpy as jnp
 
 from sff_jax._common.custom_types import Control, HillState, Matrix3, Scalar, ScalarLike, Vector3
+from sff_jax._common.traced_once import traced_once
 from sff_jax._dynamics.gravity import cube_ratio_minus_one, relative_j2_acceleration
 from sff_jax._dynamics.kepler import elements_to_rv, keplerian_hill_rotation, true_anomaly_at
 from sff_jax._scenario.params import DynamicsParams
@@ -18,6 +19,7 @@ def _assemble(X: HillState, acceleration: Vector3) -> HillState:
     return jnp.stack([X[1], acceleration[0], X[3], acceleration[1], X[5], acceleration[2]])
 
 
+@traced_once
 def hcw(t: ScalarLike, X: HillState, U: Control, params: DynamicsParams) -> HillState:
     """Model 1, HCW (thesis LINEAR_EOM): ẍ = 2ωẏ + 3ω²x + a_x, ÿ = −2ωẋ + a_y, z̈ = −ω²z + a_z,
     with ω = sqrt(μ/a³) of the chief. `t` is unused (time-invariant)."""
@@ -25,6 +27,7 @@ def hcw(t: ScalarLike, X: HillState, U: Control, params: DynamicsParams) -> Hill
     return _assemble(X, jnp.stack(hcw_acceleration_components(None, tuple(X), params)) + U)
 
 
+@traced_once
 def keplerian_chief(t: ScalarLike, params: DynamicsParams) -> tuple[Scalar, Scalar, Scalar,
                                                                      Scalar, Scalar]:
     """Chief radius r_c (km), ν̇ (rad/s), ν̈ (rad/s²), cos ν and sin ν at time t (s), exact.
@@ -83,6 +86,7 @@ def _kepler_acceleration(chief, X: HillState, params: DynamicsParams) -> Vector3
     return jnp.stack(kepler_acceleration_components(chief, tuple(X), params))
 
 
+@traced_once
 def kepler(t: ScalarLike, X: HillState, U: Control, params: DynamicsParams) -> HillState:
     """Model 2, nonlinear relative motion about a Keplerian chief (thesis EQN_SFF;
     docs/conventions.md, erratum 2).
@@ -95,6 +99,7 @@ def kepler(t: ScalarLike, X: HillState, U: Control, params: DynamicsParams) -> H
     return kepler_field(keplerian_chief(t, params), X, U, params)
 
 
+@traced_once
 def kepler_field(chief, X: HillState, U: Control, params: DynamicsParams) -> HillState:
     """Model 2 given the chief quantities `chief = keplerian_chief(t, params)` (lets a solver
     evaluate the chief's anomaly for all times at once, outside its sequential loops)."""
@@ -111,6 +116,7 @@ def keplerian_chief_frame(chief, params: DynamicsParams) -> tuple[Vector3, Matri
     return r_eci, keplerian_hill_rotation(params.i, params.raan, arg_lat)
 
 
+@traced_once
 def differential_j2_acceleration(t: ScalarLike, X: HillState,
                                  params: DynamicsParams) -> Vector3:
     """J2 acceleration of the deputy minus that of the chief, in the Keplerian Hill frame, km/s².
@@ -123,12 +129,14 @@ def differential_j2_acceleration(t: ScalarLike, X: HillState,
     return _differential_j2(keplerian_chief(t, params), X, params)
 
 
+@traced_once
 def _differential_j2(chief, X: HillState, params: DynamicsParams) -> Vector3:
     r_chief, rot = keplerian_chief_frame(chief, params)
     rho_eci = rot.T @ jnp.stack([X[0], X[2], X[4]])
     return rot @ relative_j2_acceleration(r_chief, rho_eci, params.mu, params.j2, params.r_e)
 
 
+@traced_once
 def j2(t: ScalarLike, X: HillState, U: Control, params: DynamicsParams) -> HillState:
     """Model 3: model 2 plus the exact differential J2 acceleration in the Keplerian Hill frame.
 
@@ -139,6 +147,7 @@ def j2(t: ScalarLike, X: HillState, U: Control, params: DynamicsParams) -> HillS
     return j2_field(keplerian_chief(t, params), X, U, params)
 
 
+@traced_once
 def j2_field(chief, X: HillState, U: Control, params: DynamicsParams) -> HillState:
     """Model 3 given the chief quantities (see `kepler_field`)."""
     acc = _kepler_acceleration(chief, X, params) + _differential_j2(chief, X, params)

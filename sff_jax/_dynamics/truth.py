@@ -19,6 +19,7 @@ from sff_jax._common.custom_types import (
     ScalarLike,
     Vector3,
 )
+from sff_jax._common.traced_once import traced_once
 from sff_jax._dynamics.gravity import (
     gravity_acceleration,
     j2_acceleration,
@@ -31,6 +32,7 @@ from sff_jax._scenario.params import DynamicsParams
 TruthState = Float[Array, "12"]
 
 
+@traced_once
 def osculating_hill_frame(r: Vector3, v: Vector3,
                           params: DynamicsParams) -> tuple[Matrix3, Vector3]:
     """Rotation ECI → the chief's osculating Hill frame and that frame's angular velocity.
@@ -46,6 +48,7 @@ def osculating_hill_frame(r: Vector3, v: Vector3,
     return rot, omega
 
 
+@traced_once
 def truth(t: ScalarLike, state: TruthState, U: Control, params: DynamicsParams) -> TruthState:
     """Model 4 vector field: chief and deputy in ECI (two-body ± J2), thrust in the chief's
     osculating Hill frame. `t` is unused (the plant is autonomous)."""
@@ -59,6 +62,7 @@ def truth(t: ScalarLike, state: TruthState, U: Control, params: DynamicsParams) 
     return jnp.concatenate([v_c, acc_c, dv, acc_rel])
 
 
+@traced_once
 def truth_to_hill(state: TruthState, params: DynamicsParams) -> HillState:
     """Deputy state in the chief's osculating Hill frame, thesis order (km, km/s).
 
@@ -71,6 +75,7 @@ def truth_to_hill(state: TruthState, params: DynamicsParams) -> HillState:
     return jnp.stack([rho[0], rho_dot[0], rho[1], rho_dot[1], rho[2], rho_dot[2]])
 
 
+@traced_once
 def truth_initial_state(X_hill: HillState, params: DynamicsParams) -> TruthState:
     """Truth state at t = 0: the chief at its (osculating) elements with ν = ν0, the deputy
     placed at Hill state `X_hill` in the chief's osculating Hill frame (inverse of
@@ -80,6 +85,7 @@ def truth_initial_state(X_hill: HillState, params: DynamicsParams) -> TruthState
     return truth_with_hill(jnp.concatenate([r_c, v_c, jnp.zeros(6)]), X_hill, params)
 
 
+@traced_once
 def truth_with_hill(state: TruthState, X_hill: HillState, params: DynamicsParams) -> TruthState:
     """The truth state with the chief kept and the deputy placed at Hill state `X_hill` in the
     chief's osculating Hill frame (inverse of `truth_to_hill` for the deputy part): where a
