@@ -231,16 +231,17 @@ def test_mean_delta_v_gradient_in_the_final_phase_matches_central_differences():
     guidance = sj.Guidance(every_s=100.0)
     keys = jnp.stack([sj.run_key(0, r) for r in range(4)])
 
-    @jax.jit
     def mean_dv(theta):
         p = eqx.tree_at(lambda p: p.final.theta, params, theta)
         return jnp.mean(jax.vmap(lambda k: sj.fly(p, sj.MPSP(), key=k, errors=errors,
                                                   guidance=guidance).delta_v)(keys))
 
+    # one compiled program: the central difference takes its values, the check its tangent
+    value_and_slope = jax.jit(lambda t: jax.jvp(mean_dv, (t,), (jnp.ones(()),)))
     theta = params.final.theta
-    _, grad = jax.jit(lambda t: jax.jvp(mean_dv, (t,), (jnp.ones(()),)))(theta)
+    _, grad = value_and_slope(theta)
     h = 1e-4
-    fd = (mean_dv(theta + h) - mean_dv(theta - h)) / (2 * h)
+    fd = (value_and_slope(theta + h)[0] - value_and_slope(theta - h)[0]) / (2 * h)
     assert abs(float(grad - fd)) <= 1e-5 * abs(float(fd)), (float(grad), float(fd))
 
 
@@ -268,17 +269,17 @@ def test_a_smooth_upper_quantile_of_delta_v_differentiates_in_the_transfer_time(
     keys = jnp.stack([sj.run_key(1, r) for r in range(4)])
     errors = ERRORS.params()
 
-    @jax.jit
     def p95(tf):
         p = build(tf[None])
         dv = jax.vmap(lambda k: sj.fly(p, sj.MPSP(), key=k, errors=errors,
                                        guidance=guidance).delta_v)(keys)
         return sj.smooth_quantile(dv, 0.95, 1e-4)
 
+    value_and_slope = jax.jit(lambda t: jax.jvp(p95, (t,), (jnp.ones(()),)))  # one program
     tf = jnp.asarray(scenario.tf_s)
-    _, slope = jax.jit(lambda t: jax.jvp(p95, (t,), (jnp.ones(()),)))(tf)
+    _, slope = value_and_slope(tf)
     h = 1e-2
-    fd = (p95(tf + h) - p95(tf - h)) / (2 * h)
+    fd = (value_and_slope(tf + h)[0] - value_and_slope(tf - h)[0]) / (2 * h)
     assert float(slope) < 0  # a longer transfer is cheaper
     assert abs(float(slope - fd)) <= 1e-5 * abs(float(fd)), (float(slope), float(fd))
 

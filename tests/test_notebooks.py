@@ -28,11 +28,11 @@ keep level 0."""
 
 KERNEL_ENV = {"04_sweeps": {"SFF_JAX_STUDY_SAMPLES": "16"},
               "06_lqr_nn": {"SFF_JAX_LQRNN_SAMPLES": "2"},
-              "09_guidance": {"SFF_JAX_GUIDE_RUNS": "8"}}
+              "09_guidance": {"SFF_JAX_GUIDE_RUNS": "8", "SFF_JAX_GUIDE_STEPS": "3"}}
 """The size knobs the notebooks document, turned down for the suite: its run checks that every
 cell executes and that the claims the cells assert hold; the Monte-Carlo populations a reader
-runs by default (64 scenarios in 04, 6 draws in 06, 32 runs in 09) cost minutes here and check
-nothing more."""
+runs by default (64 scenarios in 04, 6 draws in 06, 32 runs and 8 Adam steps in 09) cost
+minutes here and check nothing more."""
 
 
 @pytest.mark.notebook
