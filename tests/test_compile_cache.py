@@ -221,9 +221,11 @@ def test_traced_once_kernels_compute_what_their_bodies_compute():
     U = jax.numpy.asarray(rng.normal(0.0, 1e-6, (16, 3)))
     x12 = jax.vmap(truth.truth_initial_state, in_axes=(0, None))(X, p)
     A = jax.numpy.asarray(rng.normal(size=(16, 6, 6)))
+    chiefs = jax.vmap(hill_models.keplerian_chief, in_axes=(0, None))(ts, p)
     cases = {
-        "kepler": (hill_models.kepler, (ts, X, U, p), (0, 0, 0, None)),
-        "j2": (hill_models.j2, (ts, X, U, p), (0, 0, 0, None)),
+        "keplerian_chief": (hill_models.keplerian_chief, (ts, p), (0, None)),
+        "kepler_field": (hill_models.kepler_field, (chiefs, X, U, p), (0, 0, 0, None)),
+        "j2_field": (hill_models.j2_field, (chiefs, X, U, p), (0, 0, 0, None)),
         "hcw": (hill_models.hcw, (ts, X, U, p), (0, 0, 0, None)),
         "truth": (truth.truth, (ts, x12, U, p), (0, 0, 0, None)),
         "truth_to_hill": (truth.truth_to_hill, (x12, p), (0, None)),

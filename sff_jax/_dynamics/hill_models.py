@@ -86,7 +86,6 @@ def _kepler_acceleration(chief, X: HillState, params: DynamicsParams) -> Vector3
     return jnp.stack(kepler_acceleration_components(chief, tuple(X), params))
 
 
-@traced_once
 def kepler(t: ScalarLike, X: HillState, U: Control, params: DynamicsParams) -> HillState:
     """Model 2, nonlinear relative motion about a Keplerian chief (thesis EQN_SFF;
     docs/conventions.md, erratum 2).
@@ -116,7 +115,6 @@ def keplerian_chief_frame(chief, params: DynamicsParams) -> tuple[Vector3, Matri
     return r_eci, keplerian_hill_rotation(params.i, params.raan, arg_lat)
 
 
-@traced_once
 def differential_j2_acceleration(t: ScalarLike, X: HillState,
                                  params: DynamicsParams) -> Vector3:
     """J2 acceleration of the deputy minus that of the chief, in the Keplerian Hill frame, km/s².
@@ -136,7 +134,6 @@ def _differential_j2(chief, X: HillState, params: DynamicsParams) -> Vector3:
     return rot @ relative_j2_acceleration(r_chief, rho_eci, params.mu, params.j2, params.r_e)
 
 
-@traced_once
 def j2(t: ScalarLike, X: HillState, U: Control, params: DynamicsParams) -> HillState:
     """Model 3: model 2 plus the exact differential J2 acceleration in the Keplerian Hill frame.
 
