@@ -45,8 +45,24 @@ def test_every_command_help_answers_without_jax(command):
     assert done.stderr.strip().splitlines()[-1] == "NO-JAX"
 
 
+@pytest.mark.parametrize("command", ["compare", "bench"])
+def test_an_unknown_method_is_refused_before_jax_is_imported(command):
+    """`--methods` is checked while parsing, against names that need no JAX: a wrong name is
+    refused at once (it took ~2 s of importing JAX first), exit 2 with one line."""
+    script = HELP_WITHOUT_JAX.replace("except SystemExit:\n    pass",
+                                      "except SystemExit as exit:\n    status = exit.code")
+    done = subprocess.run([sys.executable, "-c", script + "sys.exit(status)", command,
+                           "--methods", "mpsp,bogus"], capture_output=True, text=True,
+                          timeout=60)
+    *err, imported = done.stderr.strip().splitlines()
+    assert done.returncode == EXIT_BAD_INPUT, done.stderr
+    assert imported == "NO-JAX" and len(err) == 1, done.stderr
+    assert err[0].startswith("sff-jax: error: argument --methods: unknown method 'bogus'")
+
+
 def test_the_parsers_lists_are_the_library_registries():
     from sff_jax._autodiff.report import GRAD_SOLVE_METHODS, OUTPUT_ALIASES, OUTPUTS
+    from sff_jax._batch.bench import BENCH_METHODS
     from sff_jax._cli import names
     from sff_jax._control.lqr_nn.costate import POSINGS
     from sff_jax._control.sdc import SDC_FORMS
@@ -66,6 +82,7 @@ def test_the_parsers_lists_are_the_library_registries():
     assert names.GRAD_OUTPUTS == tuple(OUTPUTS)
     assert names.GRAD_OUTPUT_ALIASES == dict(OUTPUT_ALIASES)
     assert names.SCENARIO_KEYS == tuple(SCENARIO_KEYS)
+    assert names.BENCH_METHODS == tuple(BENCH_METHODS)
 
 
 def test_sweep_help_lists_every_axis_key(monkeypatch, capsys):

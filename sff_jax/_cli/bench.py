@@ -7,11 +7,11 @@ from sff_jax._cli.common import (
     EXIT_OK,
     UsageError,
     check_objective,
-    comma_list,
     int_at_least,
+    method_list,
     print_json,
 )
-from sff_jax._cli.names import MODELS
+from sff_jax._cli.names import BENCH_METHODS, MODELS
 from sff_jax._runtime.resources import check_solve_fits
 
 DEFAULT_LIMIT_FRACTION = 0.8
@@ -29,9 +29,9 @@ def _int_list(flag: str, text: str) -> list[int]:
 
 
 def run(args) -> int:
-    from sff_jax._batch.bench import BENCH_METHODS, format_bench, run_bench
+    from sff_jax._batch.bench import format_bench, run_bench
 
-    methods = comma_list("--methods", args.methods, BENCH_METHODS)
+    methods = args.methods
     batches = _int_list("--batch", args.batch)
     ns = _int_list("--N", args.N)
     for m in methods:
@@ -75,7 +75,7 @@ def arguments(p: argparse.ArgumentParser) -> None:
     p.description = ("Per-iteration and per-solve times (medians, compile apart) "
                      "with iterations, effort and truth-plant error, on thesis-mpsp-ecc with "
                      "t_f = N s; batches vary the chief's eccentricity.")
-    p.add_argument("--methods", default="mpsp,gmpsp",
+    p.add_argument("--methods", type=method_list(BENCH_METHODS), default="mpsp,gmpsp",
                    help="comma-separated: mpsp (RK4 map), mpsp-euler, gmpsp, ipopt, fatrop, lqr, "
                    "sdre, fsdre (default mpsp,gmpsp); the peers ipopt and fatrop get ratio lines "
                    "against every other method at the same N and model (the peers run hcw, "

@@ -149,19 +149,23 @@ def scenario_from_args(args) -> Scenario:
     return scenario.replace(objective=objective)
 
 
-def comma_list(flag: str, text: str, choices) -> list[str]:
-    """The comma-separated names of `flag` (e.g. `--methods mpsp,gmpsp`), each one of
-    `choices`; an empty entry (`,mpsp`, `mpsp,,gmpsp`) or none at all is refused."""
-    names = [m.strip() for m in text.split(",")]
-    if not any(names):
-        raise UsageError(f"{flag} {text!r}: give at least one method (choose from "
-                         f"{', '.join(choices)})")
-    if not all(names):
-        raise UsageError(f"{flag} {text!r}: an empty entry (a stray comma?)")
-    for m in names:
-        if m not in choices:
-            raise UsageError(f"{flag}: unknown method {m!r} (choose from {', '.join(choices)})")
-    return names
+def method_list(choices):
+    """argparse `type` of `--methods`: the comma-separated names (`mpsp,gmpsp`), each one of
+    `choices` (plain names: the parser imports no JAX, so a wrong name is refused at once); an
+    empty entry (`,mpsp`, `mpsp,,gmpsp`) or none at all is refused."""
+    def parse(text: str) -> list[str]:
+        names = [m.strip() for m in text.split(",")]
+        if not any(names):
+            raise argparse.ArgumentTypeError(
+                f"{text!r}: give at least one method (choose from {', '.join(choices)})")
+        if not all(names):
+            raise argparse.ArgumentTypeError(f"{text!r}: an empty entry (a stray comma?)")
+        for m in names:
+            if m not in choices:
+                raise argparse.ArgumentTypeError(
+                    f"unknown method {m!r} (choose from {', '.join(choices)})")
+        return names
+    return parse
 
 
 def check_objective(method: str, scenario) -> None:

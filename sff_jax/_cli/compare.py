@@ -9,21 +9,23 @@ from sff_jax._cli.common import (
     UsageError,
     add_scenario_args,
     check_objective,
-    comma_list,
+    method_list,
     print_json,
     scenario_from_args,
     status_exit,
 )
+from sff_jax._cli.names import METHODS
 from sff_jax._runtime.resources import check_solve_fits
 
 
 def run(args) -> int:
 
     from sff_jax._common.status import Status
-    from sff_jax._solve.timed import METHODS, PEERS, default_model, precompile, solve_timed
+    from sff_jax._solve.timed import METHODS as SPECS
+    from sff_jax._solve.timed import PEERS, default_model, precompile, solve_timed
 
     scenario = scenario_from_args(args)
-    methods = comma_list("--methods", args.methods, METHODS)
+    methods = args.methods
     for m in methods:
         check_solve_fits(m, scenario.n_steps)
         check_objective(m, scenario)
@@ -36,7 +38,7 @@ def run(args) -> int:
     from sff_jax._runtime.progress import SolvePhases
 
     rows = []
-    jitted = list(dict.fromkeys(m for m in methods if METHODS[m].jitted))
+    jitted = list(dict.fromkeys(m for m in methods if SPECS[m].jitted))
     shared_compile_s = None
     if len(jitted) > 1:  # compiled side by side, the truth re-simulation once for all
         with SolvePhases(f"{', '.join(jitted)} on {scenario.name}",
@@ -117,7 +119,7 @@ def arguments(p: argparse.ArgumentParser) -> None:
                      "accurate model) and print effort, delta-v, truth-plant terminal error "
                      "and time side by side.")
     p.epilog = EXIT_STATUSES
-    p.add_argument("--methods", default="mpsp,gmpsp",
+    p.add_argument("--methods", type=method_list(METHODS), default="mpsp,gmpsp",
                    help="comma-separated methods (default mpsp,gmpsp)")
     add_scenario_args(p)
     p.add_argument("--quiet", action="store_true",

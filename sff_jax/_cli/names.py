@@ -29,6 +29,9 @@ PEERS = ("ipopt", "fatrop")
 JITTED_METHODS = tuple(m for m in METHODS if m not in PEERS)
 """The methods a sweep batches (`METHODS[m].jitted`)."""
 
+BENCH_METHODS = ("mpsp", "mpsp-euler", "gmpsp", "ipopt", "fatrop", "lqr", "sdre", "fsdre")
+"""`sff_jax._batch.bench.BENCH_METHODS`."""
+
 SDC_FORMS = ("1", "1-j2", "2", "2-thesis")
 """`sff_jax._control.sdc.SDC_FORMS`."""
 
