@@ -27,6 +27,17 @@ except SystemExit:
 print("JAX-IMPORTED" if "jax" in sys.modules else "NO-JAX", file=sys.stderr)
 """
 
+STATUS_WITHOUT_JAX = """
+import runpy, sys
+sys.argv = ["sff-jax", *sys.argv[1:]]
+try:
+    runpy.run_module("sff_jax", run_name="__main__")
+except SystemExit as exit:
+    status = exit.code
+print("JAX-IMPORTED" if "jax" in sys.modules else "NO-JAX", file=sys.stderr)
+sys.exit(status)
+"""
+
 
 def _refused(capsys, argv, fragment):
     """`argv` exits 2 with exactly one line on stderr, containing `fragment`."""
@@ -49,11 +60,8 @@ def test_every_command_help_answers_without_jax(command):
 def test_an_unknown_method_is_refused_before_jax_is_imported(command):
     """`--methods` is checked while parsing, against names that need no JAX: a wrong name is
     refused at once (it took ~2 s of importing JAX first), exit 2 with one line."""
-    script = HELP_WITHOUT_JAX.replace("except SystemExit:\n    pass",
-                                      "except SystemExit as exit:\n    status = exit.code")
-    done = subprocess.run([sys.executable, "-c", script + "sys.exit(status)", command,
-                           "--methods", "mpsp,bogus"], capture_output=True, text=True,
-                          timeout=60)
+    done = subprocess.run([sys.executable, "-c", STATUS_WITHOUT_JAX, command, "--methods",
+                           "mpsp,bogus"], capture_output=True, text=True, timeout=60)
     *err, imported = done.stderr.strip().splitlines()
     assert done.returncode == EXIT_BAD_INPUT, done.stderr
     assert imported == "NO-JAX" and len(err) == 1, done.stderr

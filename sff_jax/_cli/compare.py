@@ -14,15 +14,14 @@ from sff_jax._cli.common import (
     scenario_from_args,
     status_exit,
 )
-from sff_jax._cli.names import METHODS
+from sff_jax._cli.names import JITTED_METHODS, METHODS, PEERS
 from sff_jax._runtime.resources import check_solve_fits
 
 
 def run(args) -> int:
 
     from sff_jax._common.status import Status
-    from sff_jax._solve.timed import METHODS as SPECS
-    from sff_jax._solve.timed import PEERS, default_model, precompile, solve_timed
+    from sff_jax._solve.timed import default_model, precompile, solve_timed
 
     scenario = scenario_from_args(args)
     methods = args.methods
@@ -38,7 +37,7 @@ def run(args) -> int:
     from sff_jax._runtime.progress import SolvePhases
 
     rows = []
-    jitted = list(dict.fromkeys(m for m in methods if SPECS[m].jitted))
+    jitted = list(dict.fromkeys(m for m in methods if m in JITTED_METHODS))
     shared_compile_s = None
     if len(jitted) > 1:  # compiled side by side, the truth re-simulation once for all
         with SolvePhases(f"{', '.join(jitted)} on {scenario.name}",
